@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from hybridopt import gaitlib
+from hybridopt.bezier import bernstein_derivative_basis, bezier_derivative_eval, bezier_eval, bezier_fit
 from hybridopt.gaitlib import (
     SCHEMA,
     SCHEMA_VERSION,
@@ -18,9 +19,6 @@ from hybridopt.gaitlib import (
     GaitLibrary,
     GaitLibraryError,
     LibraryHeader,
-    bezier_derivative_eval,
-    bezier_eval,
-    bezier_fit,
     write_library,
 )
 
@@ -339,3 +337,11 @@ def test_failed_overwrite_keeps_the_old_file(library, tmp_path, monkeypatch):
         write_library(path, header, gaits)
     assert path.read_bytes() == before and os.listdir(tmp_path) == ["toy.h5"]
     assert GaitLibrary.open(path).names == ["run_a", "run_b", "run_c"]
+
+
+def test_derivative_basis_is_the_derivative_of_the_basis():
+    """The optimizer imposes rates through the derivative basis: it must equal d/ds of the curve."""
+    rng = np.random.default_rng(7)
+    coeffs = rng.normal(size=(3, DEGREE + 1))
+    s = np.linspace(0, 1, 11)
+    assert np.allclose(coeffs @ bernstein_derivative_basis(s, DEGREE).T, bezier_derivative_eval(coeffs, s).T)
