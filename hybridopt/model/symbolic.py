@@ -72,6 +72,7 @@ class Kinematics:
     liMi: list[sp.Transform]
     v: list[ca.SX]
     a: list[ca.SX] | None
+    gravity: bool = True
 
 
 class SymbolicDynamics:
@@ -129,13 +130,16 @@ class SymbolicDynamics:
         axis = ca.DM(info.axis)
         return ca.dot(axis, f[3:6] if info.kind is JointKind.REVOLUTE else f[0:3])
 
-    def kinematics(self, q: ca.SX, v: ca.SX | None = None, a: ca.SX | None = None) -> Kinematics:
+    def kinematics(
+        self, q: ca.SX, v: ca.SX | None = None, a: ca.SX | None = None, gravity: bool = True
+    ) -> Kinematics:
         """Forward kinematics (and velocities/accelerations) with the base acceleration set to −gravity
-        when ``a`` is given, exactly as RNEA needs it."""
+        when ``a`` is given, exactly as RNEA needs it. ``gravity=False`` gives M·a + h with no gravity term,
+        which with v = 0 is the mass-matrix product M·a that the impact equations need."""
         oMi: list[sp.Transform] = [sp.Transform(ca.SX.eye(3), ca.SX.zeros(3))]
         liMi: list[sp.Transform] = [oMi[0]]
         vs: list[ca.SX] = [ca.SX.zeros(6)]
-        acc: list[ca.SX] = [ca.vertcat(-ca.DM(self.gravity), ca.SX.zeros(3))]
+        acc: list[ca.SX] = [ca.vertcat(-ca.DM(self.gravity if gravity else np.zeros(3)), ca.SX.zeros(3))]
         for info in self.joints:
             lMi = info.placement * self._joint_transform(info, q)
             liMi.append(lMi)
@@ -148,7 +152,7 @@ class SymbolicDynamics:
             if a is not None:
                 ai = lMi.act_inv_motion(acc[info.parent]) + self._joint_motion(info, a)
                 acc.append(ai + sp.motion_cross_motion(vi, vJ))
-        return Kinematics(oMi, liMi, vs if v is not None else [], acc if a is not None else None)
+        return Kinematics(oMi, liMi, vs if v is not None else [], acc if a is not None else None, gravity)
 
     # ------------------------------------------------------------------------------------------------ dynamics
     def rnea(
@@ -217,17 +221,22 @@ class SymbolicDynamics:
     def frame_acceleration(self, kin: Kinematics, name: str, reference: Reference = Reference.LOCAL) -> ca.SX:
         """Spatial acceleration of the frame, without gravity (Pinocchio's getFrameAcceleration)."""
         joint, iMf = self._frame(name)
-        a_joint = kin.a[joint] - kin.oMi[joint].act_inv_motion(ca.vertcat(-ca.DM(self.gravity), ca.SX.zeros(3)))
+        a_joint = self._remove_gravity(kin, joint)
         return self._express(kin, joint, iMf, iMf.act_inv_motion(a_joint), reference)
 
     def frame_classical_acceleration(self, kin: Kinematics, name: str, reference: Reference = Reference.LOCAL) -> ca.SX:
         """Classical acceleration (linear part = second derivative of the frame origin), what contacts need."""
         joint, iMf = self._frame(name)
-        a_joint = kin.a[joint] - kin.oMi[joint].act_inv_motion(ca.vertcat(-ca.DM(self.gravity), ca.SX.zeros(3)))
+        a_joint = self._remove_gravity(kin, joint)
         a_local = iMf.act_inv_motion(a_joint)
         v_local = iMf.act_inv_motion(kin.v[joint])
         a_local = ca.vertcat(a_local[0:3] + sp.cross(v_local[3:6], v_local[0:3]), a_local[3:6])
         return self._express(kin, joint, iMf, a_local, reference)
+
+    def _remove_gravity(self, kin: Kinematics, joint: int) -> ca.SX:
+        if not kin.gravity:
+            return kin.a[joint]
+        return kin.a[joint] - kin.oMi[joint].act_inv_motion(ca.vertcat(-ca.DM(self.gravity), ca.SX.zeros(3)))
 
     def _express(self, kin: Kinematics, joint: int, iMf: sp.Transform, m_local: ca.SX, reference: Reference):
         if reference is Reference.LOCAL:

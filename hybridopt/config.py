@@ -1,0 +1,208 @@
+"""Gait problem files (YAML) → a typed, validated :class:`ProblemConfig`.
+
+A problem file says which robot, which domain sequence, which virtual-constraint outputs, which bounds, costs and
+solver options, and which speeds to solve. Every mistake is reported with the file, the key path and the problem
+(:class:`hybridopt.errors.ConfigError`) before any model is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hybridopt.errors import ConfigError
+from hybridopt.hybrid import Domain, Guard, GuardKind, HybridSystem, Reset, ResetKind, Transition
+from hybridopt.yamlio import Section, load_yaml_mapping
+
+OUTPUT_KINDS = {"joint": {"joint"}, "com": {"axis"}, "frame_position": {"frame", "axis"}, "frame_rpy": {"frame", "angle"}}
+AXES = ("x", "y", "z")
+ANGLES = ("roll", "pitch", "yaw")
+FRICTION_MODELS = ("pyramid", "cone")
+COST_TERMS = ("torque", "joint_velocity", "joint_acceleration", "contact_force")
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """One virtual-constraint output. Positions (com, frame_position) are relative to the stance foot."""
+
+    name: str
+    kind: str
+    joint: str = ""
+    frame: str = ""
+    axis: str = ""
+    angle: str = ""
+
+
+@dataclass(frozen=True)
+class ClearanceSpec:
+    contact: str
+    min_height: float
+
+
+@dataclass(frozen=True)
+class ProblemConfig:
+    file: Path
+    name: str
+    robot_file: Path
+    system: HybridSystem
+    stance_contact: str
+    outputs: tuple[OutputSpec, ...]
+    bezier_degree: int
+    friction_model: str
+    clearance: ClearanceSpec | None
+    costs: dict[str, float]
+    speeds: tuple[float, ...]
+    ipopt: dict[str, Any] = field(default_factory=dict)
+    guess_pose: dict[str, float] = field(default_factory=dict)
+    output_path: Path | None = None
+    text: str = ""
+
+
+def _domain(sec: Section) -> tuple[Domain, Transition]:
+    sec.reject_unknown({"name", "contacts", "intervals", "duration", "exit"})
+    name = sec.get("name", str)
+    contacts = sec.get("contacts", list)
+    if not all(isinstance(c, str) for c in contacts):
+        raise sec.error("contacts", "expected a list of contact names")
+    duration = sec.floats("duration", 2)
+    intervals = sec.get("intervals", int)
+    try:
+        domain = Domain(name, tuple(contacts), intervals, (duration[0], duration[1]))
+    except ValueError as exc:
+        raise sec.error("", str(exc)) from None
+    ex = sec.section("exit")
+    ex.reject_unknown({"guard", "contact", "reset", "contacts"})
+    guard = None
+    if "guard" in ex:
+        kind = ex.get("guard", str)
+        if kind not in {g.value for g in GuardKind}:
+            raise ex.error("guard", f"unknown guard {kind!r} (expected one of {', '.join(g.value for g in GuardKind)})")
+        guard = Guard(GuardKind(kind), ex.get("contact", str))
+    reset_kind = ex.get("reset", str)
+    if reset_kind not in {r.value for r in ResetKind}:
+        raise ex.error("reset", f"unknown reset {reset_kind!r} (expected one of {', '.join(r.value for r in ResetKind)})")
+    landing: tuple[str, ...] = ()
+    if reset_kind == "impact":
+        default = [guard.contact] if guard is not None else None
+        value = ex.get("contacts", list, default)
+        if value is None:
+            raise ex.error("contacts", "an impact needs the landing contacts (or a touchdown guard)")
+        landing = tuple(value)
+    try:
+        reset = Reset(ResetKind(reset_kind), landing)
+    except ValueError as exc:
+        raise ex.error("reset", str(exc)) from None
+    return domain, Transition(guard, reset)
+
+
+def _output(sec: Section, index: int) -> OutputSpec:
+    kind = sec.get("kind", str)
+    if kind not in OUTPUT_KINDS:
+        raise sec.error("kind", f"unknown output kind {kind!r} (expected one of {', '.join(OUTPUT_KINDS)})")
+    sec.reject_unknown({"kind", "name"} | OUTPUT_KINDS[kind])
+    values = {key: sec.get(key, str) for key in OUTPUT_KINDS[kind]}
+    if "axis" in values and values["axis"] not in AXES:
+        raise sec.error("axis", f"expected one of {', '.join(AXES)}, got {values['axis']!r}")
+    if "angle" in values and values["angle"] not in ANGLES:
+        raise sec.error("angle", f"expected one of {', '.join(ANGLES)}, got {values['angle']!r}")
+    default_name = ":".join([kind, *values.values()])
+    return OutputSpec(name=sec.get("name", str, default_name), kind=kind, **values)
+
+
+def load_problem(path: str | Path) -> ProblemConfig:
+    path = Path(path).resolve()
+    text = path.read_text() if path.is_file() else ""
+    root = Section(load_yaml_mapping(path), path)
+    root.reject_unknown(
+        {"name", "robot", "stance", "domains", "mirror", "outputs", "friction", "clearance", "costs", "speeds",
+         "solver", "output", "guess"}
+    )
+    robot_file = (path.parent / root.get("robot", str)).resolve()
+    if not robot_file.is_file():
+        raise root.error("robot", f"robot file not found: {robot_file}")
+    domain_list = root.get("domains", list)
+    if not domain_list:
+        raise root.error("domains", "at least one domain is required")
+    pairs = [_domain(Section(d, path, f"domains[{i}]")) for i, d in enumerate(domain_list)]
+    try:
+        system = HybridSystem(tuple(p[0] for p in pairs), tuple(p[1] for p in pairs), root.get("mirror", bool, True))
+    except ValueError as exc:
+        raise root.error("domains", str(exc)) from None
+
+    out_sec = root.section("outputs")
+    out_sec.reject_unknown({"degree", "list"})
+    degree = out_sec.get("degree", int, 5)
+    if not 1 <= degree <= 12:
+        raise out_sec.error("degree", f"Bézier degree must be in [1, 12], got {degree}")
+    outputs = tuple(_output(Section(o, path, f"outputs.list[{i}]"), i) for i, o in enumerate(out_sec.get("list", list)))
+    names = [o.name for o in outputs]
+    if len(set(names)) != len(names):
+        raise out_sec.error("list", f"output names must be unique, got {names}")
+
+    friction = root.get("friction", str, "pyramid")
+    if friction not in FRICTION_MODELS:
+        raise root.error("friction", f"expected one of {', '.join(FRICTION_MODELS)}, got {friction!r}")
+    clearance = None
+    if "clearance" in root:
+        c = root.section("clearance")
+        c.reject_unknown({"contact", "min_height"})
+        clearance = ClearanceSpec(c.get("contact", str), c.get("min_height", float))
+    costs_sec = root.section("costs", {"torque": 1.0})
+    costs_sec.reject_unknown(set(COST_TERMS))
+    costs = {k: costs_sec.get(k, float) for k in costs_sec.data}
+    if any(w < 0 for w in costs.values()):
+        raise costs_sec.error("", "cost weights must be non-negative")
+    speeds = tuple(root.floats("speeds"))
+    if not speeds:
+        raise root.error("speeds", "at least one speed is required")
+    solver = root.section("solver", {})
+    solver.reject_unknown({"ipopt"})
+    output = root.get("output", str, None)
+    guess = root.section("guess", {})
+    guess.reject_unknown({"pose"})
+    pose = guess.section("pose", {})
+    for key, value in pose.items():
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise pose.error(str(key), f"expected a joint angle in radians, got {value!r}")
+    return ProblemConfig(
+        file=path,
+        name=root.get("name", str),
+        robot_file=robot_file,
+        system=system,
+        stance_contact=root.get("stance", str),
+        outputs=outputs,
+        bezier_degree=degree,
+        friction_model=friction,
+        clearance=clearance,
+        costs=costs,
+        speeds=speeds,
+        ipopt=dict(solver.section("ipopt", {}).data),
+        guess_pose={str(k): float(v) for k, v in pose.items()},
+        output_path=(path.parent / output).resolve() if output else None,
+        text=text,
+    )
+
+
+def check_against_robot(config: ProblemConfig, robot) -> None:
+    """The cross-file checks: every contact, joint and frame named in the problem exists in the robot."""
+    contact_names = {c.name for c in robot.contacts}
+    from hybridopt.model.symmetry import mirrored_name
+
+    mirrored = {c: mirrored_name(c, robot.spec.symmetry.swap) for c in contact_names}
+    try:
+        config.system.check_contacts(contact_names, mirrored)
+    except ValueError as exc:
+        raise ConfigError(config.file, "domains", str(exc)) from None
+    if config.stance_contact not in contact_names:
+        raise ConfigError(config.file, "stance", f"unknown contact {config.stance_contact!r} (robot has {sorted(contact_names)})")
+    if config.clearance is not None and config.clearance.contact not in contact_names:
+        raise ConfigError(config.file, "clearance.contact", f"unknown contact {config.clearance.contact!r}")
+    for joint in config.guess_pose:
+        if not robot.model.existJointName(joint):
+            raise ConfigError(config.file, f"guess.pose.{joint}", "unknown joint")
+    for i, out in enumerate(config.outputs):
+        if out.kind == "joint" and out.joint not in robot.joint_names:
+            raise ConfigError(config.file, f"outputs.list[{i}].joint", f"unknown actuated joint {out.joint!r}")
+        if out.frame and not robot.model.existFrame(out.frame):
+            raise ConfigError(config.file, f"outputs.list[{i}].frame", f"unknown frame {out.frame!r}")

@@ -1,0 +1,91 @@
+"""Warm-started continuation over speed: one NLP build, each gait starts from its neighbour's solution.
+
+The first speed is solved from the initial-guess builder; every next speed starts from the previous solution
+(primal only: on the RABBIT library a plain primal warm start beat IPOPT's multiplier warm start). The cost and
+step length of the family are watched, because continuation can jump to another local optimum.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TextIO
+
+import numpy as np
+
+from hybridopt.gaitlib import GaitData
+from hybridopt.solve.initial_guess import initial_guess
+from hybridopt.solve.nlp import NLPSolver, SolveError, SolveResult
+from hybridopt.solve.solution import extract_gait
+from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+
+@dataclass
+class ContinuationReport:
+    gaits: dict[str, GaitData] = field(default_factory=dict)
+    build_time_s: float = 0.0
+    solve_times_s: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    wall_time_s: float = 0.0
+    n_variables: int = 0
+    n_constraints: int = 0
+
+
+def gait_name(speed: float) -> str:
+    return f"v{speed:.3f}".replace(".", "_")
+
+
+HEADER = f"{'speed':>7} {'status':<26} {'iter':>5} {'time [s]':>9} {'objective':>12} {'max viol':>9} {'step [m]':>9} {'period [s]':>10}"
+
+
+def _row(speed: float, result: SolveResult, gait: GaitData | None) -> str:
+    step = f"{gait.step_length:9.4f}" if gait else f"{'-':>9}"
+    period = f"{gait.step_duration:10.4f}" if gait else f"{'-':>10}"
+    return (f"{speed:7.3f} {result.status:<26} {result.iterations:5d} {result.solve_time_s:9.3f} "
+            f"{result.objective:12.5g} {result.max_violation:9.1e} {step} {period}")
+
+
+def solve_library(
+    tr: GaitTranscription,
+    speeds: list[float],
+    ipopt: dict | None = None,
+    log: TextIO | None = sys.stdout,
+    guess: Callable[[GaitTranscription, float], np.ndarray] = initial_guess,
+) -> ContinuationReport:
+    """Solve every speed in order; raise :class:`SolveError` (naming gait, groups and nodes) on the first failure."""
+    start = time.perf_counter()
+    solver = NLPSolver(tr.nlp, ipopt)
+    report = ContinuationReport(build_time_s=solver.build_time_s, n_variables=tr.nlp.n_variables,
+                                n_constraints=tr.nlp.n_constraints)
+    if log:
+        print(f"{tr.config.name}: {tr.nlp.n_variables} variables, {tr.nlp.n_constraints} constraints, "
+              f"NLP build {solver.build_time_s:.2f} s", file=log)
+        print(HEADER, file=log)
+    previous: SolveResult | None = None
+    for speed in speeds:
+        x0 = guess(tr, speed) if previous is None else previous.x
+        result = solver.solve(x0, np.array([speed]), raise_on_failure=False)
+        if not result.converged and previous is not None:
+            # a failed warm start: retry from the independent initial guess before giving up
+            retry = solver.solve(guess(tr, speed), np.array([speed]), raise_on_failure=False)
+            retry.solve_time_s += result.solve_time_s
+            retry.iterations += result.iterations
+            result = retry
+        gait = extract_gait(tr, result, speed) if result.converged else None
+        if log:
+            print(_row(speed, result, gait), file=log, flush=True)
+        if gait is None:
+            raise SolveError(f"gait at speed {speed} m/s did not converge: IPOPT {result.status} after "
+                             f"{result.iterations} iterations; most violated:\n{result.diagnostic()}", result)
+        report.gaits[gait_name(speed)] = gait
+        report.solve_times_s.append(result.solve_time_s)
+        report.iterations.append(result.iterations)
+        previous = result
+    report.wall_time_s = time.perf_counter() - start
+    if log:
+        times = np.array(report.solve_times_s)
+        print(f"{len(speeds)} gaits: solve mean {times.mean():.3f} s, max {times.max():.3f} s, total "
+              f"{times.sum():.2f} s; wall time with build {report.wall_time_s:.2f} s", file=log)
+    return report

@@ -1,0 +1,120 @@
+"""A robot-agnostic first guess for a half-gait: interpolate a start pose to its mirror image.
+
+The joints move from ``guess.pose`` (the configuration at the start of the left-stance step) to its mirror image
+(the configuration one step later), the base is translated so the stance contact stays at the origin while it is
+held, and moves on at the commanded speed while nothing is held. Velocities and accelerations are finite
+differences of that motion; torques and contact wrenches are the least-squares solution of the inverse dynamics.
+Crude, but consistent enough for IPOPT to start from, and only ever used for the first gait of a continuation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+
+def _pose(tr: GaitTranscription) -> np.ndarray:
+    robot = tr.robot
+    q = robot.neutral()
+    for joint, value in tr.config.guess_pose.items():
+        q[robot.model.idx_qs[robot.model.getJointId(joint)]] = value
+    return q
+
+
+def _anchor(tr: GaitTranscription, q: np.ndarray, contact: str, target: np.ndarray, axes: list[int]) -> np.ndarray:
+    """Translate the base so that ``contact`` sits at ``target`` along ``axes``."""
+    robot = tr.robot
+    p = robot.frame_placement(q, robot.contact(contact).frame).translation
+    q = q.copy()
+    for axis in axes:
+        if robot.free_flyer:
+            q[axis] += target[axis] - p[axis]
+        else:
+            joint = {0: robot.spec.root_joints[0], 2: robot.spec.root_joints[1]}[axis]
+            q[robot.model.idx_qs[robot.model.getJointId(joint)]] += target[axis] - p[axis]
+    return q
+
+
+def initial_guess(tr: GaitTranscription, speed: float) -> np.ndarray:
+    robot, cfg, nlp = tr.robot, tr.config, tr.nlp
+    durations = [0.5 * (d.domain.duration[0] + d.domain.duration[1]) for d in tr.domains]
+    total = sum(durations)
+    step = speed * total
+    start = _pose(tr)
+    end = robot.mirror_q(start) if tr.system.mirror else start.copy()
+    stance = cfg.stance_contact
+    landing = tr.mirrored_contact(stance) if tr.system.mirror else stance
+    axes = [0, 2]
+    q_first = _anchor(tr, start, stance, np.zeros(3), axes)
+    q_last = _anchor(tr, end, landing, np.array([step, 0.0, 0.0]), axes)
+
+    x0 = nlp.initial_guess()
+    t0 = 0.0
+    for dv, T in zip(tr.domains, durations, strict=True):
+        n = dv.domain.nodes
+        times = t0 + np.linspace(0.0, T, n)
+        Q = np.zeros((robot.nq, n))
+        for k, t in enumerate(times):
+            sigma = t / total
+            q = pin.interpolate(robot.model, start, end, sigma)
+            if stance in dv.domain.contacts:
+                q = _anchor(tr, q, stance, np.zeros(3), axes)
+            else:  # in the air: glide between the take-off and landing placements of the base
+                base = pin.interpolate(robot.model, q_first, q_last, sigma)
+                q = base if not robot.free_flyer else np.concatenate([base[:7], q[7:]])
+            Q[:, k] = q
+        h = T / dv.domain.intervals
+        V = np.zeros((robot.nv, n))
+        for k in range(n - 1):
+            V[:, k + 1] = pin.difference(robot.model, Q[:, k], Q[:, k + 1]) / h
+        V[:, 0] = V[:, 1] if n > 1 else 0.0
+        A = np.gradient(V, h, axis=1) if n > 2 else np.zeros_like(V)
+        TAU, LAM = _inverse_dynamics(tr, dv, Q, V, A)
+        nlp.set_initial(x0, f"{dv.prefix()}.q", Q)
+        nlp.set_initial(x0, f"{dv.prefix()}.v", V)
+        nlp.set_initial(x0, f"{dv.prefix()}.a", A)
+        nlp.set_initial(x0, f"{dv.prefix()}.tau", np.clip(TAU, -robot.effort_limit[:, None], robot.effort_limit[:, None]))
+        nlp.set_initial(x0, f"{dv.prefix()}.duration", T)
+        for c, lam in LAM.items():
+            nlp.set_initial(x0, f"{dv.prefix()}.lambda[{c}]", lam)
+        t0 += T
+    nlp.set_initial(x0, "step_length", step)
+    for i, imp in tr.impacts.items():
+        nlp.set_initial(x0, f"{tr.domains[i].prefix()}.v_plus", 0.0)
+        for c in imp.IMPULSE:
+            m = tr.contact_models[c]
+            value = np.zeros(m.dim)
+            value[m.normal_index] = robot.mass * 0.3  # a plausible landing impulse (N s)
+            nlp.set_initial(x0, f"{tr.domains[i].prefix()}.impulse[{c}]", value)
+    return x0
+
+
+def _inverse_dynamics(tr: GaitTranscription, dv, Q, V, A):
+    """Least-squares [B Jᵀ][τ; λ] = rnea(q, v, a) per node, with the contact rows of each held contact."""
+    robot = tr.robot
+    model, data = robot.model, robot.data
+    n = Q.shape[1]
+    TAU = np.zeros((robot.nu, n))
+    LAM = {c: np.zeros((tr.contact_models[c].dim, n)) for c in dv.domain.contacts}
+    for k in range(n):
+        rhs = pin.rnea(model, data, Q[:, k], V[:, k], A[:, k])
+        blocks = [robot.B]
+        pin.computeJointJacobians(model, data, Q[:, k])
+        pin.updateFramePlacements(model, data)
+        for c in dv.domain.contacts:
+            m = tr.contact_models[c]
+            ref = pin.LOCAL if m.patch else pin.LOCAL_WORLD_ALIGNED
+            J = pin.getFrameJacobian(model, data, m.contact.frame_id, ref)[m.rows]
+            blocks.append(J.T)
+        sol, *_ = np.linalg.lstsq(np.hstack(blocks), rhs, rcond=None)
+        TAU[:, k] = sol[: robot.nu]
+        offset = robot.nu
+        for c in dv.domain.contacts:
+            dim = tr.contact_models[c].dim
+            lam = sol[offset : offset + dim]
+            lam[tr.contact_models[c].normal_index] = max(lam[tr.contact_models[c].normal_index], 0.0)
+            LAM[c][:, k] = lam
+            offset += dim
+    return TAU, LAM

@@ -1,0 +1,52 @@
+"""From a problem file to a written gait library: the `hybridopt solve` job, usable from Python too."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import TextIO
+
+import hybridopt
+from hybridopt.config import ProblemConfig, check_against_robot, load_problem
+from hybridopt.gaitlib import LibraryHeader, write_library
+from hybridopt.model.robot import Robot, load_robot
+from hybridopt.solve.continuation import ContinuationReport, solve_library
+from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+
+def library_header(robot: Robot, config: ProblemConfig) -> LibraryHeader:
+    return LibraryHeader(
+        robot=robot.name,
+        robot_model_sha256=robot.model_sha256,
+        hybridopt_version=hybridopt.__version__,
+        problem_yaml=config.text,
+        joint_names=list(robot.joint_names),
+        actuated_v_index=robot.actuated_v_index.copy(),
+        output_names=[o.name for o in config.outputs],
+        output_kinds=[o.kind for o in config.outputs],
+    )
+
+
+def build(config_path: str | Path) -> tuple[Robot, ProblemConfig, GaitTranscription]:
+    config = load_problem(config_path)
+    robot = load_robot(config.robot_file)
+    check_against_robot(config, robot)
+    return robot, config, GaitTranscription(robot, config)
+
+
+def solve_problem(
+    config_path: str | Path,
+    output: str | Path | None = None,
+    speeds: list[float] | None = None,
+    log: TextIO | None = sys.stdout,
+) -> tuple[Path, ContinuationReport]:
+    """Solve every gait, then write the library atomically; a failure raises and writes nothing."""
+    robot, config, tr = build(config_path)
+    path = Path(output) if output else config.output_path
+    if path is None:
+        raise ValueError(f"{config.file}: no output path (give -o or set 'output' in the problem file)")
+    report = solve_library(tr, list(speeds or config.speeds), config.ipopt, log=log)
+    write_library(path, library_header(robot, config), report.gaits)
+    if log:
+        print(f"wrote {path} ({len(report.gaits)} gaits)", file=log)
+    return path, report

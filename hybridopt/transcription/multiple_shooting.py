@@ -1,0 +1,373 @@
+"""Multiple-shooting transcription of a periodic hybrid gait.
+
+Per domain and node: q, v, a, τ and the wrench λ of every held contact. Constraints, each a named group:
+
+- ``dynamics``: RNEA(q, v, a) − Bτ − Σ J_cᵀλ_c = 0 at every node (inverse-dynamics form: no mass-matrix inverse);
+- ``integration``: trapezoidal collocation, q_{k+1} = q_k ⊕ h(v_k + v_{k+1})/2, v_{k+1} = v_k + h(a_k + a_{k+1})/2,
+  h = T_d / intervals with the duration T_d a decision variable;
+- ``hold[c]``: held contacts keep the placement they had at the domain's start;
+- ``friction[c]``, ``center_of_pressure[c]``, ``torsional_friction[c]``; the normal force ≥ 0 is a bound;
+- ``outputs`` / ``output_rates``: y(q_k) = B(α_d, s_k) at every node, ẏ = B'(α_d, 0)/T_d at the domain start
+  only (rates elsewhere would over-constrain the collocated joints);
+- ``guard[...]``, ``continuity``, ``impact``, ``impact_velocity``, ``periodicity``: the transitions, with the
+  plastic impact M(v⁺ − v⁻) = J_cᵀΛ, J_c v⁺ = 0 through an impulse variable Λ, and x₀ = Mirror(Δ(x_N)) − L·eₓ;
+- ``speed``: step length L = speed · Σ T_d, with the speed an NLP parameter so one build serves a library.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from hybridopt.bezier import bernstein_basis, bernstein_derivative_basis
+from hybridopt.config import ProblemConfig
+from hybridopt.hybrid import Domain, GuardKind, ResetKind
+from hybridopt.model.robot import Robot
+from hybridopt.model.symbolic import Reference
+from hybridopt.model.symmetry import mirrored_name
+from hybridopt.transcription.contacts import ContactModel
+from hybridopt.transcription.nlp_builder import NLPBuilder
+from hybridopt.transcription.outputs import output_functions
+
+TRAPEZOID = "trapezoidal"
+
+
+@dataclass
+class DomainVariables:
+    index: int
+    domain: Domain
+    Q: ca.SX
+    V: ca.SX
+    A: ca.SX
+    TAU: ca.SX
+    LAM: dict[str, ca.SX]
+    T: ca.SX
+    ALPHA: ca.SX
+
+    def prefix(self) -> str:
+        return f"{self.index}_{self.domain.name}"
+
+
+@dataclass
+class ImpactVariables:
+    after_domain: int
+    contacts: tuple[str, ...]
+    V_PLUS: ca.SX
+    IMPULSE: dict[str, ca.SX]
+
+
+def _trapezoid_weights(n: int) -> np.ndarray:
+    w = np.ones(n + 1)
+    w[0] = w[-1] = 0.5
+    return w
+
+
+class GaitTranscription:
+    """Builds the NLP of one half-gait problem. The robot and config are only read."""
+
+    def __init__(self, robot: Robot, config: ProblemConfig):
+        self.robot = robot
+        self.config = config
+        self.system = config.system
+        self.nlp = NLPBuilder()
+        self.speed = self.nlp.parameter("speed")
+        self.contact_models = {c.name: ContactModel(robot, c) for c in robot.contacts}
+        self.n_out = len(config.outputs)
+        self.degree = config.bezier_degree
+        self.y_fn, self.ydot_fn = output_functions(robot, config.outputs)
+        self.domains = [self._domain_variables(i, d) for i, d in enumerate(self.system.domains)]
+        self.step_length = self.nlp.variable("step_length", 1, 1, lb=0.0)
+        self.impacts: dict[int, ImpactVariables] = {}
+        self._reference_points: list[ca.SX] = []
+        self._build()
+
+    # ------------------------------------------------------------------------------------------ variables
+    def _domain_variables(self, i: int, domain: Domain) -> DomainVariables:
+        robot, nlp = self.robot, self.nlp
+        n = domain.nodes
+        name = f"{i}_{domain.name}"
+        q_lo, q_hi = robot.q_lower.copy(), robot.q_upper.copy()
+        unbounded = (np.abs(q_lo) > 1e10) | (np.abs(q_hi) > 1e10)
+        if robot.free_flyer:
+            unbounded[:7] = True  # never bound quaternion components (w = 1 would sit on the bound)
+        for j in robot.spec.root_joints:
+            iq = robot.model.idx_qs[robot.model.getJointId(j)]
+            unbounded[iq] = True
+        q_lo[unbounded], q_hi[unbounded] = -np.inf, np.inf
+        v_lim = np.full(robot.nv, np.inf)
+        v_lim[robot.actuated_v_index] = robot.velocity_limit
+        lam: dict[str, ca.SX] = {}
+        for c in domain.contacts:
+            model = self.contact_models[c]
+            lo = np.full(model.dim, -np.inf)
+            lo[model.normal_index] = 0.0  # unilateral contact
+            lam[c] = nlp.variable(f"{name}.lambda[{c}]", model.dim, n, lb=lo)
+        return DomainVariables(
+            index=i,
+            domain=domain,
+            Q=nlp.variable(f"{name}.q", robot.nq, n, lb=q_lo, ub=q_hi),
+            V=nlp.variable(f"{name}.v", robot.nv, n, lb=-v_lim, ub=v_lim),
+            A=nlp.variable(f"{name}.a", robot.nv, n),
+            TAU=nlp.variable(f"{name}.tau", robot.nu, n, lb=-robot.effort_limit, ub=robot.effort_limit),
+            LAM=lam,
+            T=nlp.variable(f"{name}.duration", 1, 1, lb=domain.duration[0], ub=domain.duration[1]),
+            ALPHA=nlp.variable(f"{name}.alpha", self.n_out, self.degree + 1),
+        )
+
+    # -------------------------------------------------------------------------------------- node function
+    def _node_function(self, contacts: tuple[str, ...]) -> ca.Function:
+        """Everything one node of a domain with these held contacts needs, from a single kinematics pass."""
+        robot, sym = self.robot, self.robot.symbolic
+        q, v, a = ca.SX.sym("q", robot.nq), ca.SX.sym("v", robot.nv), ca.SX.sym("a", robot.nv)
+        tau = ca.SX.sym("tau", robot.nu)
+        models = [self.contact_models[c] for c in contacts]
+        lam = ca.SX.sym("lam", sum(m.dim for m in models))
+        kin = sym.kinematics(q, v, a)
+        fext: dict[int, ca.SX] = {}
+        offset = 0
+        for m in models:
+            joint, force = m.external_force(sym, kin, lam[offset : offset + m.dim])
+            fext[joint] = fext.get(joint, ca.SX.zeros(6)) + force
+            offset += m.dim
+        dyn = sym.rnea(q, v, a, fext=fext, kin=kin) - ca.DM(robot.B) @ tau
+        velocity = ca.vertcat(*[m.velocity(sym, kin) for m in models]) if models else ca.SX.zeros(0)
+        positions = ca.vertcat(*[m.position(sym, kin) for m in self.contact_models.values()])
+        rotations = ca.vertcat(
+            *[ca.vec(sym.frame_placement(kin, m.frame).R) for m in self.contact_models.values()]
+        )
+        heights = ca.vertcat(*[m.height(sym, kin) for m in self.contact_models.values()])
+        return ca.Function(
+            "node_" + "_".join(contacts or ("flight",)),
+            [q, v, a, tau, lam],
+            [dyn, velocity, positions, rotations, heights],
+            ["q", "v", "a", "tau", "lam"],
+            ["dyn", "velocity", "positions", "rotations", "heights"],
+        )
+
+    def _contact_index(self, name: str) -> int:
+        return list(self.contact_models).index(name)
+
+    def _height_slice(self, name: str) -> slice:
+        start = 0
+        for c, m in self.contact_models.items():
+            n = 4 if m.patch else 1
+            if c == name:
+                return slice(start, start + n)
+            start += n
+        raise KeyError(name)
+
+    # -------------------------------------------------------------------------------------------- build
+    def _build(self) -> None:
+        nlp, robot, cfg = self.nlp, self.robot, self.config
+        pyramid = cfg.friction_model == "pyramid"
+        node_fns = {d.contacts: self._node_function(d.contacts) for d in self.system.domains}
+        self.node_outputs: list[list[dict[str, ca.SX]]] = []
+        stance = cfg.stance_contact
+        p_ref_last: ca.SX | None = None
+        basis_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for dv in self.domains:
+            d, n = dv.domain, dv.domain.nodes
+            fn = node_fns[d.contacts]
+            label = dv.prefix()
+            h = dv.T / d.intervals
+            outs = []
+            for k in range(n):
+                lam_k = ca.vertcat(*[dv.LAM[c][:, k] for c in d.contacts]) if d.contacts else ca.SX.zeros(0)
+                res = fn(q=dv.Q[:, k], v=dv.V[:, k], a=dv.A[:, k], tau=dv.TAU[:, k], lam=lam_k)
+                outs.append(res)
+                nlp.constrain("dynamics", f"{label}[{k}]", res["dyn"])
+            self.node_outputs.append(outs)
+
+            # trapezoidal collocation
+            for k in range(d.intervals):
+                q_next = robot.symbolic.integrate(dv.Q[:, k], h / 2 * (dv.V[:, k] + dv.V[:, k + 1]))
+                nlp.constrain("integration", f"{label}[{k}]", dv.Q[:, k + 1] - q_next)
+                nlp.constrain("integration", f"{label}[{k}]", dv.V[:, k + 1] - dv.V[:, k] - h / 2 * (dv.A[:, k] + dv.A[:, k + 1]))
+
+            # held contacts: the contact frame keeps its node-0 placement at every later node. Node 0 itself is
+            # implied by the transition into the domain, and so is J_c v = 0 there (impact, or continuity with a
+            # domain that held the contact). Velocity rows at the later nodes are NOT imposed: with collocated
+            # positions they over-determine the motion (for RABBIT: more equations than unknowns); J_c v_k then
+            # stays at the level of the integration error, which verify reports.
+            offset = 0
+            for c in d.contacts:
+                m = self.contact_models[c]
+                ci = self._contact_index(c)
+                p0 = outs[0]["positions"][3 * ci : 3 * ci + 3]
+                R0 = ca.reshape(outs[0]["rotations"][9 * ci : 9 * ci + 9], 3, 3)
+                for k in range(1, n):
+                    p = outs[k]["positions"][3 * ci : 3 * ci + 3]
+                    R = ca.reshape(outs[k]["rotations"][9 * ci : 9 * ci + 9], 3, 3)
+                    nlp.constrain(f"hold[{c}]", f"{label}[{k}]", m.hold_residual(p - p0, R0, R))
+                for k in range(n):
+                    for wc in m.wrench_constraints(dv.LAM[c][:, k], pyramid=pyramid):
+                        nlp.constrain(f"{wc.kind}[{c}]", f"{label}[{k}]", wc.expr, lb=-np.inf, ub=0.0)
+                offset += m.dim
+
+            # free contacts stay above the ground (from node 1; the last node of a touchdown is the guard)
+            touchdown = self.system.transitions[dv.index].guard
+            for c in self.contact_models:
+                if c in d.contacts:
+                    continue
+                sl = self._height_slice(c)
+                last = n - 1 if touchdown is not None and touchdown.kind is GuardKind.TOUCHDOWN and touchdown.contact == c else n
+                for k in range(1, last):
+                    nlp.constrain(f"ground_clearance[{c}]", f"{label}[{k}]", outs[k]["heights"][sl], lb=0.0, ub=np.inf)
+
+            # the reference point of position outputs: the stance contact, or its last location in flight
+            if stance in d.contacts:
+                ci = self._contact_index(stance)
+                p_ref_last = outs[0]["positions"][3 * ci : 3 * ci + 3]
+            if p_ref_last is None:
+                raise ValueError(f"domain {d.name!r}: the stance contact {stance!r} has not been in stance yet")
+            self._reference_points.append(p_ref_last)
+
+            # virtual constraints
+            if n not in basis_cache:
+                s = np.linspace(0.0, 1.0, n)
+                basis_cache[n] = (bernstein_basis(s, self.degree), bernstein_derivative_basis(s, self.degree))
+            basis, dbasis = basis_cache[n]
+            if self.n_out:
+                for k in range(n):
+                    y = self.y_fn(dv.Q[:, k], p_ref_last)
+                    nlp.constrain("outputs", f"{label}[{k}]", y - dv.ALPHA @ ca.DM(basis[k]))
+                ydot = self.ydot_fn(dv.Q[:, 0], dv.V[:, 0], p_ref_last)
+                nlp.constrain("output_rates", f"{label}[0]", ydot * dv.T - dv.ALPHA @ ca.DM(dbasis[0]))
+
+            self._costs(dv)
+
+        self._transitions()
+        # translation gauge: the stance contact starts at x = 0
+        ci = self._contact_index(stance)
+        nlp.constrain("gauge", "x0", self.node_outputs[0][0]["positions"][3 * ci])
+        total = sum(dv.T for dv in self.domains)
+        nlp.constrain("speed", "step", self.step_length - self.speed * total)
+        self._clearance()
+
+    def _costs(self, dv: DomainVariables) -> None:
+        d = dv.domain
+        w = _trapezoid_weights(d.intervals)
+        h = dv.T / d.intervals
+        costs = self.config.costs
+        v_idx = self.robot.actuated_v_index
+        for name, weight in costs.items():
+            if weight == 0:
+                continue
+            terms = []
+            for k in range(d.nodes):
+                if name == "torque":
+                    terms.append(ca.sumsqr(dv.TAU[:, k]))
+                elif name == "joint_velocity":
+                    terms.append(ca.sumsqr(dv.V[v_idx, k]))
+                elif name == "joint_acceleration":
+                    terms.append(ca.sumsqr(dv.A[v_idx, k]))
+                elif name == "contact_force":
+                    terms.append(sum((ca.sumsqr(dv.LAM[c][:, k]) for c in d.contacts), ca.SX(0)))
+            self.nlp.minimize(name, weight * h * sum(float(wk) * t for wk, t in zip(w, terms, strict=True)))
+
+    def _transitions(self) -> None:
+        nlp, robot, sym = self.nlp, self.robot, self.robot.symbolic
+        count = len(self.domains)
+        for i, (dv, tr) in enumerate(zip(self.domains, self.system.transitions, strict=True)):
+            label = dv.prefix()
+            last_node = self.node_outputs[i][-1]
+            q_end, v_end = dv.Q[:, -1], dv.V[:, -1]
+            guard = tr.guard
+            if guard is not None and guard.kind is GuardKind.TOUCHDOWN:
+                m = self.contact_models[guard.contact]
+                kin = sym.kinematics(q_end)
+                nlp.constrain(f"guard[touchdown {guard.contact}]", label, m.touchdown_residual(sym, kin))
+            if guard is not None and guard.kind is GuardKind.LIFTOFF:
+                m = self.contact_models[guard.contact]
+                nlp.constrain(f"guard[liftoff {guard.contact}]", label, dv.LAM[guard.contact][m.normal_index, -1])
+            v_next = v_end
+            if tr.reset.kind is ResetKind.IMPACT:
+                v_next = self._impact(i, dv, tr.reset.contacts, last_node)
+            nxt = self.domains[(i + 1) % count]
+            if i == count - 1:
+                q_target = q_end
+                if self.system.mirror:
+                    q_target = _mirror(robot.mirror.q_perm, robot.mirror.q_sign, q_end)
+                    v_next = _mirror(robot.mirror.v_perm, robot.mirror.v_sign, v_next)
+                shift = np.zeros(robot.nq)
+                shift[self.base_x_index] = 1.0
+                nlp.constrain("periodicity", "q", nxt.Q[:, 0] - (q_target - self.step_length * ca.DM(shift)))
+                nlp.constrain("periodicity", "v", nxt.V[:, 0] - v_next)
+            else:
+                nlp.constrain("continuity", f"{label}.q", nxt.Q[:, 0] - q_end)
+                nlp.constrain("continuity", f"{label}.v", nxt.V[:, 0] - v_next)
+
+    def _impact(self, i: int, dv: DomainVariables, landing: tuple[str, ...], last_node) -> ca.SX:
+        """M(q)(v⁺ − v⁻) = Σ J_cᵀΛ_c and J_c v⁺ = 0 for the landing contacts; returns v⁺."""
+        nlp, robot, sym = self.nlp, self.robot, self.robot.symbolic
+        label = dv.prefix()
+        q, v_minus = dv.Q[:, -1], dv.V[:, -1]
+        v_plus = nlp.variable(f"{label}.v_plus", robot.nv, 1)
+        impulses: dict[str, ca.SX] = {}
+        kin_dv = sym.kinematics(q, ca.SX.zeros(robot.nv), v_plus - v_minus, gravity=False)
+        kin_plus = sym.kinematics(q, v_plus)
+        fext: dict[int, ca.SX] = {}
+        for c in landing:
+            m = self.contact_models[c]
+            lo = np.full(m.dim, -np.inf)
+            lo[m.normal_index] = 0.0
+            impulses[c] = nlp.variable(f"{label}.impulse[{c}]", m.dim, 1, lb=lo)
+            joint, force = m.external_force(sym, kin_dv, impulses[c])
+            fext[joint] = fext.get(joint, ca.SX.zeros(6)) + force
+            nlp.constrain("impact_velocity", f"{label}[{c}]", m.velocity(sym, kin_plus))
+            for wc in m.wrench_constraints(impulses[c], pyramid=self.config.friction_model == "pyramid"):
+                nlp.constrain(f"impulse_{wc.kind}[{c}]", label, wc.expr, lb=-np.inf, ub=0.0)
+        # rnea with v = 0 and no gravity is M·Δv − Σ JᵀΛ (armature included, as in pin.crba)
+        nlp.constrain("impact", label, sym.rnea(q, ca.SX.zeros(robot.nv), v_plus - v_minus, fext=fext, kin=kin_dv))
+        # contacts held before the impact but released by it must move away from the ground afterwards
+        for c in dv.domain.contacts:
+            if c not in landing:
+                m = self.contact_models[c]
+                vel = sym.frame_velocity(kin_plus, m.frame, Reference.LOCAL_WORLD_ALIGNED)
+                nlp.constrain(f"release_velocity[{c}]", label, vel[2], lb=0.0, ub=np.inf)
+        self.impacts[i] = ImpactVariables(i, landing, v_plus, impulses)
+        return v_plus
+
+    def _clearance(self) -> None:
+        spec = self.config.clearance
+        if spec is None:
+            return
+        swing_nodes = [
+            (i, k)
+            for i, dv in enumerate(self.domains)
+            if spec.contact not in dv.domain.contacts
+            for k in range(dv.domain.nodes)
+        ]
+        if not swing_nodes:
+            raise ValueError(f"clearance: contact {spec.contact!r} is never swinging")
+        i, k = swing_nodes[len(swing_nodes) // 2]
+        sl = self._height_slice(spec.contact)
+        self.nlp.constrain(
+            f"swing_clearance[{spec.contact}]", f"{self.domains[i].prefix()}[{k}]",
+            self.node_outputs[i][k]["heights"][sl], lb=spec.min_height, ub=np.inf,
+        )
+
+    # ------------------------------------------------------------------------------------------ helpers
+    @property
+    def base_x_index(self) -> int:
+        """Index in q of the forward base translation (what periodicity shifts by the step length)."""
+        if self.robot.free_flyer:
+            return 0
+        model = self.robot.model
+        for j in self.robot.spec.root_joints:
+            jid = model.getJointId(j)
+            if "PX" in model.joints[jid].shortname():
+                return model.idx_qs[jid]
+        raise ValueError(f"robot {self.robot.name!r}: no prismatic-x root joint to carry the step length")
+
+    def reference_point(self, i: int) -> ca.SX:
+        return self._reference_points[i]
+
+    def mirrored_contact(self, name: str) -> str:
+        return mirrored_name(name, self.robot.spec.symmetry.swap)
+
+
+def _mirror(perm: np.ndarray, sign: np.ndarray, x: ca.SX) -> ca.SX:
+    return ca.vertcat(*[float(sign[i]) * x[int(perm[i])] for i in range(len(perm))])

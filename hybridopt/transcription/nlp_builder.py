@@ -1,0 +1,128 @@
+"""A small registry of decision variables, parameters, named constraint groups and named cost terms.
+
+IPOPT sees one vector x and one vector g; people need names. Every variable block and every constraint row is
+recorded with its group (e.g. ``friction[left_foot]``) and label (e.g. ``single_support[12]``), so a failed solve
+can say which constraint at which node is violated, and a solution can be read back by name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+
+@dataclass
+class Block:
+    name: str
+    offset: int
+    shape: tuple[int, int]
+
+    @property
+    def size(self) -> int:
+        return self.shape[0] * self.shape[1]
+
+
+@dataclass
+class RowRange:
+    group: str
+    label: str
+    offset: int
+    size: int
+
+
+@dataclass
+class NLPBuilder:
+    x: list[ca.SX] = field(default_factory=list)
+    lbx: list[np.ndarray] = field(default_factory=list)
+    ubx: list[np.ndarray] = field(default_factory=list)
+    x0: list[np.ndarray] = field(default_factory=list)
+    blocks: dict[str, Block] = field(default_factory=dict)
+    p: list[ca.SX] = field(default_factory=list)
+    param_blocks: dict[str, Block] = field(default_factory=dict)
+    g: list[ca.SX] = field(default_factory=list)
+    lbg: list[np.ndarray] = field(default_factory=list)
+    ubg: list[np.ndarray] = field(default_factory=list)
+    rows: list[RowRange] = field(default_factory=list)
+    costs: dict[str, ca.SX] = field(default_factory=dict)
+    _nx: int = 0
+    _ng: int = 0
+    _np: int = 0
+
+    def variable(self, name: str, rows: int, cols: int = 1, lb=-np.inf, ub=np.inf) -> ca.SX:
+        """A rows×cols block of decision variables; bounds broadcast to the block (column-major, like CasADi)."""
+        if name in self.blocks:
+            raise KeyError(f"variable {name!r} defined twice")
+        sym = ca.SX.sym(name, rows, cols)
+        size = rows * cols
+        self.blocks[name] = Block(name, self._nx, (rows, cols))
+        self.x.append(ca.vec(sym))
+        self.lbx.append(np.broadcast_to(np.asarray(lb, float).reshape(-1, 1) if np.ndim(lb) else lb, (rows, cols)).ravel(order="F"))
+        self.ubx.append(np.broadcast_to(np.asarray(ub, float).reshape(-1, 1) if np.ndim(ub) else ub, (rows, cols)).ravel(order="F"))
+        self.x0.append(np.zeros(size))
+        self._nx += size
+        return sym
+
+    def parameter(self, name: str, size: int = 1) -> ca.SX:
+        sym = ca.SX.sym(name, size)
+        self.param_blocks[name] = Block(name, self._np, (size, 1))
+        self.p.append(sym)
+        self._np += size
+        return sym
+
+    def constrain(self, group: str, label: str, expr: ca.SX, lb=0.0, ub=0.0) -> None:
+        """lb ≤ expr ≤ ub, recorded under ``group`` at ``label``."""
+        expr = ca.vec(expr)
+        n = expr.shape[0]
+        if n == 0:
+            return
+        self.g.append(expr)
+        self.lbg.append(np.broadcast_to(np.asarray(lb, float), (n,)).copy())
+        self.ubg.append(np.broadcast_to(np.asarray(ub, float), (n,)).copy())
+        self.rows.append(RowRange(group, label, self._ng, n))
+        self._ng += n
+
+    def minimize(self, name: str, expr: ca.SX) -> None:
+        self.costs[name] = self.costs.get(name, 0) + expr
+
+    # ------------------------------------------------------------------------------------ assembled
+    @property
+    def n_variables(self) -> int:
+        return self._nx
+
+    @property
+    def n_constraints(self) -> int:
+        return self._ng
+
+    def problem(self) -> dict[str, ca.SX]:
+        objective = sum(self.costs.values()) if self.costs else ca.SX(0)
+        return {"x": ca.vertcat(*self.x), "p": ca.vertcat(*self.p), "f": objective, "g": ca.vertcat(*self.g)}
+
+    def bounds(self) -> dict[str, np.ndarray]:
+        return {
+            "lbx": np.concatenate(self.lbx),
+            "ubx": np.concatenate(self.ubx),
+            "lbg": np.concatenate(self.lbg),
+            "ubg": np.concatenate(self.ubg),
+        }
+
+    def initial_guess(self) -> np.ndarray:
+        return np.concatenate(self.x0)
+
+    def set_initial(self, x0: np.ndarray, name: str, value) -> None:
+        block = self.blocks[name]
+        arr = np.asarray(value, float)
+        if arr.size == block.size:
+            arr = arr.reshape(block.shape, order="F")
+        x0[block.offset : block.offset + block.size] = np.broadcast_to(arr, block.shape).ravel(order="F")
+
+    def value(self, x: np.ndarray, name: str) -> np.ndarray:
+        block = self.blocks[name]
+        return np.asarray(x[block.offset : block.offset + block.size]).reshape(block.shape, order="F")
+
+    def violations(self, g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> list[tuple[float, str, str]]:
+        """(violation, group, label) per recorded row range, largest first."""
+        excess = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+        out = [(float(excess[r.offset : r.offset + r.size].max()), r.group, r.label) for r in self.rows]
+        return sorted(out, key=lambda item: -item[0])
