@@ -22,6 +22,50 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return 0 if all(r.ok for r in rows) else 1
 
 
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from hybridopt.solve.library import solve_problem
+
+    solve_problem(args.config, output=args.output, speeds=args.speeds)
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from hybridopt.gaitlib import GaitLibrary
+
+    lib = GaitLibrary.open(args.library)
+    h = lib.header
+    print(
+        f"{args.library}: robot {h.robot}, {len(lib.names)} gaits, created {h.created}, hybridopt {h.hybridopt_version}"
+    )
+    print(f"outputs ({len(h.output_names)}): {', '.join(h.output_names)}")
+    print(
+        f"{'gait':<10} {'speed':>6} {'step [m]':>9} {'period [s]':>10} {'domains':<28} {'iter':>5} {'time [s]':>8} "
+        f"{'objective':>11} {'max viol':>9} status"
+    )
+    for name in lib.names:
+        g = lib.gait(name).data
+        doms = " ".join(f"{d}:{T:.3f}" for d, T in zip(g.domains, g.domain_durations, strict=True))
+        print(
+            f"{name:<10} {g.speed:6.3f} {g.step_length:9.4f} {g.step_duration:10.4f} {doms:<28} {g.iterations:5d} "
+            f"{g.solve_time_s:8.3f} {g.objective:11.5g} {g.max_constraint_violation:9.1e} {g.solver_status}"
+        )
+    if lib.standing is not None:
+        print("standing pose: present")
+    return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from hybridopt.verify import format_checks, verify_library
+
+    checks, _ = verify_library(args.library, robot_file=args.robot)
+    print(format_checks(checks))
+    failed = [c.name for c in checks if not c.ok]
+    print(
+        f"{len(checks) - len(failed)}/{len(checks)} gaits pass" + (f"; failed: {', '.join(failed)}" if failed else "")
+    )
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hybridopt", description="Hybrid-system trajectory optimization of gaits.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -34,6 +78,36 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("robot", help="path to a robot.yaml, e.g. robots/g1/robot.yaml")
     model.add_argument("--samples", type=int, default=20, help="number of random states (default 20)")
     model.set_defaults(func=_cmd_model)
+
+    solve = sub.add_parser(
+        "solve",
+        help="solve a gait library from a problem file and write it as HDF5",
+        description="Solve every speed of CONFIG.yaml by warm-started continuation (one NLP build) and write the "
+        "gait library atomically; nothing is written if any gait fails.",
+    )
+    solve.add_argument("config", help="problem file, e.g. robots/rabbit/walk.yaml")
+    solve.add_argument("-o", "--output", help="output .h5 (default: the problem file's 'output')")
+    solve.add_argument("--speeds", type=float, nargs="+", help="solve these speeds (m/s) instead of the file's list")
+    solve.set_defaults(func=_cmd_solve)
+
+    inspect = sub.add_parser(
+        "inspect",
+        help="print a table of the gaits in a library",
+        description="Print the header and one row per gait of a gait-library file.",
+    )
+    inspect.add_argument("library", help="gait-library .h5 file")
+    inspect.set_defaults(func=_cmd_inspect)
+
+    verify = sub.add_parser(
+        "verify",
+        help="check every gait of a library with independent physics (Pinocchio, MuJoCo)",
+        description="Recompute each gait's dynamics with Pinocchio's numeric RNEA (and MuJoCo's inverse dynamics "
+        "where the robot has a MuJoCo model), the impact with its closed form, periodicity, the Bézier fit, "
+        "contact margins, limits and flight. One row per gait; exit code 1 if any gait fails.",
+    )
+    verify.add_argument("library", help="gait-library .h5 file")
+    verify.add_argument("--robot", help="robot.yaml (default: robots/<robot>/robot.yaml)")
+    verify.set_defaults(func=_cmd_verify)
     return parser
 
 
@@ -41,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except HybridoptError as exc:
+    except (HybridoptError, FileNotFoundError, ValueError) as exc:
         print(f"hybridopt: error: {exc}", file=sys.stderr)
         return 2
 

@@ -13,9 +13,14 @@ from typing import Any
 
 from hybridopt.errors import ConfigError
 from hybridopt.hybrid import Domain, Guard, GuardKind, HybridSystem, Reset, ResetKind, Transition
-from hybridopt.yamlio import Section, load_yaml_mapping
+from hybridopt.yamlio import Section, load_yaml_mapping, load_yaml_text
 
-OUTPUT_KINDS = {"joint": {"joint"}, "com": {"axis"}, "frame_position": {"frame", "axis"}, "frame_rpy": {"frame", "angle"}}
+OUTPUT_KINDS = {
+    "joint": {"joint"},
+    "com": {"axis"},
+    "frame_position": {"frame", "axis"},
+    "frame_rpy": {"frame", "angle"},
+}
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
 FRICTION_MODELS = ("pyramid", "cone")
@@ -81,7 +86,9 @@ def _domain(sec: Section) -> tuple[Domain, Transition]:
         guard = Guard(GuardKind(kind), ex.get("contact", str))
     reset_kind = ex.get("reset", str)
     if reset_kind not in {r.value for r in ResetKind}:
-        raise ex.error("reset", f"unknown reset {reset_kind!r} (expected one of {', '.join(r.value for r in ResetKind)})")
+        raise ex.error(
+            "reset", f"unknown reset {reset_kind!r} (expected one of {', '.join(r.value for r in ResetKind)})"
+        )
     landing: tuple[str, ...] = ()
     if reset_kind == "impact":
         default = [guard.contact] if guard is not None else None
@@ -110,13 +117,32 @@ def _output(sec: Section, index: int) -> OutputSpec:
     return OutputSpec(name=sec.get("name", str, default_name), kind=kind, **values)
 
 
-def load_problem(path: str | Path) -> ProblemConfig:
+def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
+    """Parse a problem file. With ``text`` (e.g. the problem stored in a gait library), parse that text as if it
+    were the file at ``path``: relative paths in it resolve against ``path``'s directory."""
     path = Path(path).resolve()
-    text = path.read_text() if path.is_file() else ""
-    root = Section(load_yaml_mapping(path), path)
+    if text is None:
+        text = path.read_text() if path.is_file() else ""
+        mapping = load_yaml_mapping(path)
+    else:
+        mapping = load_yaml_text(text, path)
+    root = Section(mapping, path)
     root.reject_unknown(
-        {"name", "robot", "stance", "domains", "mirror", "outputs", "friction", "clearance", "costs", "speeds",
-         "solver", "output", "guess"}
+        {
+            "name",
+            "robot",
+            "stance",
+            "domains",
+            "mirror",
+            "outputs",
+            "friction",
+            "clearance",
+            "costs",
+            "speeds",
+            "solver",
+            "output",
+            "guess",
+        }
     )
     robot_file = (path.parent / root.get("robot", str)).resolve()
     if not robot_file.is_file():
@@ -195,7 +221,9 @@ def check_against_robot(config: ProblemConfig, robot) -> None:
     except ValueError as exc:
         raise ConfigError(config.file, "domains", str(exc)) from None
     if config.stance_contact not in contact_names:
-        raise ConfigError(config.file, "stance", f"unknown contact {config.stance_contact!r} (robot has {sorted(contact_names)})")
+        raise ConfigError(
+            config.file, "stance", f"unknown contact {config.stance_contact!r} (robot has {sorted(contact_names)})"
+        )
     if config.clearance is not None and config.clearance.contact not in contact_names:
         raise ConfigError(config.file, "clearance.contact", f"unknown contact {config.clearance.contact!r}")
     for joint in config.guess_pose:

@@ -17,8 +17,13 @@ def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(path, "", "file does not exist")
+    return load_yaml_text(path.read_text(), path)
+
+
+def load_yaml_text(text: str, path: str | Path) -> dict[str, Any]:
+    """Parse YAML text that came from ``path`` (errors name it)."""
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
@@ -39,6 +44,8 @@ class Section:
         self.path = path
 
     def key(self, name: str) -> str:
+        if not name:
+            return self.path
         return f"{self.path}.{name}" if self.path else name
 
     def error(self, name: str, problem: str) -> ConfigError:

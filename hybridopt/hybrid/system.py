@@ -50,8 +50,12 @@ class HybridSystem:
                 if landing & set(domain.contacts):
                     raise ValueError(f"domain {domain.name!r}: impact of contacts already in stance")
                 if not landing <= next_contacts:
-                    raise ValueError(f"after domain {domain.name!r}: landing contacts {sorted(landing)} are not "
-                                     f"in the next domain's stance {sorted(next_contacts)}")
+                    raise ValueError(
+                        f"after domain {domain.name!r}: landing contacts {sorted(landing)} are not "
+                        f"in the next domain's stance {sorted(next_contacts)}"
+                    )
             elif not next_contacts <= set(domain.contacts):
-                raise ValueError(f"after domain {domain.name!r}: contacts {sorted(next_contacts - set(domain.contacts))} "
-                                 "are added without an impact")
+                raise ValueError(
+                    f"after domain {domain.name!r}: contacts {sorted(next_contacts - set(domain.contacts))} "
+                    "are added without an impact"
+                )

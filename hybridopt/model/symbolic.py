@@ -130,9 +130,7 @@ class SymbolicDynamics:
         axis = ca.DM(info.axis)
         return ca.dot(axis, f[3:6] if info.kind is JointKind.REVOLUTE else f[0:3])
 
-    def kinematics(
-        self, q: ca.SX, v: ca.SX | None = None, a: ca.SX | None = None, gravity: bool = True
-    ) -> Kinematics:
+    def kinematics(self, q: ca.SX, v: ca.SX | None = None, a: ca.SX | None = None, gravity: bool = True) -> Kinematics:
         """Forward kinematics (and velocities/accelerations) with the base acceleration set to −gravity
         when ``a`` is given, exactly as RNEA needs it. ``gravity=False`` gives M·a + h with no gravity term,
         which with v = 0 is the mass-matrix product M·a that the impact equations need."""

@@ -37,31 +37,44 @@ def gait_name(speed: float) -> str:
     return f"v{speed:.3f}".replace(".", "_")
 
 
-HEADER = f"{'speed':>7} {'status':<26} {'iter':>5} {'time [s]':>9} {'objective':>12} {'max viol':>9} {'step [m]':>9} {'period [s]':>10}"
+HEADER = (
+    f"{'speed':>7} {'status':<26} {'iter':>5} {'time [s]':>9} {'objective':>12} {'max viol':>9} "
+    f"{'step [m]':>9} {'period [s]':>10}"
+)
 
 
 def _row(speed: float, result: SolveResult, gait: GaitData | None) -> str:
     step = f"{gait.step_length:9.4f}" if gait else f"{'-':>9}"
     period = f"{gait.step_duration:10.4f}" if gait else f"{'-':>10}"
-    return (f"{speed:7.3f} {result.status:<26} {result.iterations:5d} {result.solve_time_s:9.3f} "
-            f"{result.objective:12.5g} {result.max_violation:9.1e} {step} {period}")
+    return (
+        f"{speed:7.3f} {result.status:<26} {result.iterations:5d} {result.solve_time_s:9.3f} "
+        f"{result.objective:12.5g} {result.max_violation:9.1e} {step} {period}"
+    )
 
 
 def solve_library(
     tr: GaitTranscription,
     speeds: list[float],
     ipopt: dict | None = None,
-    log: TextIO | None = sys.stdout,
+    log: TextIO | str | None = "stdout",
     guess: Callable[[GaitTranscription, float], np.ndarray] = initial_guess,
 ) -> ContinuationReport:
-    """Solve every speed in order; raise :class:`SolveError` (naming gait, groups and nodes) on the first failure."""
+    """Solve every speed in order; raise :class:`SolveError` (naming gait, groups and nodes) on the first failure.
+
+    ``log`` receives the progress table: "stdout" (the default, looked up at call time), a stream, or None.
+    """
+    log = sys.stdout if log == "stdout" else log
     start = time.perf_counter()
     solver = NLPSolver(tr.nlp, ipopt)
-    report = ContinuationReport(build_time_s=solver.build_time_s, n_variables=tr.nlp.n_variables,
-                                n_constraints=tr.nlp.n_constraints)
+    report = ContinuationReport(
+        build_time_s=solver.build_time_s, n_variables=tr.nlp.n_variables, n_constraints=tr.nlp.n_constraints
+    )
     if log:
-        print(f"{tr.config.name}: {tr.nlp.n_variables} variables, {tr.nlp.n_constraints} constraints, "
-              f"NLP build {solver.build_time_s:.2f} s", file=log)
+        print(
+            f"{tr.config.name}: {tr.nlp.n_variables} variables, {tr.nlp.n_constraints} constraints, "
+            f"NLP build {solver.build_time_s:.2f} s",
+            file=log,
+        )
         print(HEADER, file=log)
     previous: SolveResult | None = None
     for speed in speeds:
@@ -77,8 +90,11 @@ def solve_library(
         if log:
             print(_row(speed, result, gait), file=log, flush=True)
         if gait is None:
-            raise SolveError(f"gait at speed {speed} m/s did not converge: IPOPT {result.status} after "
-                             f"{result.iterations} iterations; most violated:\n{result.diagnostic()}", result)
+            raise SolveError(
+                f"gait at speed {speed} m/s did not converge: IPOPT {result.status} after "
+                f"{result.iterations} iterations; most violated:\n{result.diagnostic()}",
+                result,
+            )
         report.gaits[gait_name(speed)] = gait
         report.solve_times_s.append(result.solve_time_s)
         report.iterations.append(result.iterations)
@@ -86,6 +102,9 @@ def solve_library(
     report.wall_time_s = time.perf_counter() - start
     if log:
         times = np.array(report.solve_times_s)
-        print(f"{len(speeds)} gaits: solve mean {times.mean():.3f} s, max {times.max():.3f} s, total "
-              f"{times.sum():.2f} s; wall time with build {report.wall_time_s:.2f} s", file=log)
+        print(
+            f"{len(speeds)} gaits: solve mean {times.mean():.3f} s, max {times.max():.3f} s, total "
+            f"{times.sum():.2f} s; wall time with build {report.wall_time_s:.2f} s",
+            file=log,
+        )
     return report

@@ -75,7 +75,9 @@ def initial_guess(tr: GaitTranscription, speed: float) -> np.ndarray:
         nlp.set_initial(x0, f"{dv.prefix()}.q", Q)
         nlp.set_initial(x0, f"{dv.prefix()}.v", V)
         nlp.set_initial(x0, f"{dv.prefix()}.a", A)
-        nlp.set_initial(x0, f"{dv.prefix()}.tau", np.clip(TAU, -robot.effort_limit[:, None], robot.effort_limit[:, None]))
+        nlp.set_initial(
+            x0, f"{dv.prefix()}.tau", np.clip(TAU, -robot.effort_limit[:, None], robot.effort_limit[:, None])
+        )
         nlp.set_initial(x0, f"{dv.prefix()}.duration", T)
         for c, lam in LAM.items():
             nlp.set_initial(x0, f"{dv.prefix()}.lambda[{c}]", lam)

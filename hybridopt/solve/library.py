@@ -38,9 +38,10 @@ def solve_problem(
     config_path: str | Path,
     output: str | Path | None = None,
     speeds: list[float] | None = None,
-    log: TextIO | None = sys.stdout,
+    log: TextIO | str | None = "stdout",
 ) -> tuple[Path, ContinuationReport]:
     """Solve every gait, then write the library atomically; a failure raises and writes nothing."""
+    log = sys.stdout if log == "stdout" else log
     robot, config, tr = build(config_path)
     path = Path(output) if output else config.output_path
     if path is None:

@@ -52,7 +52,9 @@ class SolveResult:
         return self.status in SUCCESS
 
     def diagnostic(self, top: int = 5) -> str:
-        rows = [f"  {group} at {label}: violated by {value:.3g}" for value, group, label in self.worst[:top] if value > 0]
+        rows = [
+            f"  {group} at {label}: violated by {value:.3g}" for value, group, label in self.worst[:top] if value > 0
+        ]
         return "\n".join(rows) if rows else "  (no constraint violated; the solver stopped on its own criteria)"
 
 
@@ -84,10 +86,7 @@ class NLPSolver:
         elapsed = time.perf_counter() - start
         stats = self.solver.stats()
         x = np.array(out["x"]).ravel()
-        if not np.all(np.isfinite(x)):
-            status = "NaN in solution"
-        else:
-            status = stats["return_status"]
+        status = "NaN in solution" if not np.all(np.isfinite(x)) else stats["return_status"]
         g = np.array(self._g(x, p)).ravel()
         worst = self.nlp.violations(g, self.bounds["lbg"], self.bounds["ubg"])
         bound_violation = float(np.max(np.maximum(np.maximum(self.bounds["lbx"] - x, x - self.bounds["ubx"]), 0)))
@@ -103,6 +102,7 @@ class NLPSolver:
             worst=worst,
         )
         if raise_on_failure and not result.converged:
-            raise SolveError(f"IPOPT: {status} after {result.iterations} iterations; most violated:\n"
-                             f"{result.diagnostic()}", result)
+            raise SolveError(
+                f"IPOPT: {status} after {result.iterations} iterations; most violated:\n{result.diagnostic()}", result
+            )
         return result

@@ -14,7 +14,9 @@ def extract_gait(tr: GaitTranscription, result: SolveResult, speed: float) -> Ga
     robot, nlp, x = tr.robot, tr.nlp, result.x
     model, data = robot.model, robot.data
     contacts = list(tr.contact_models)
-    rows: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "domain_index", "q", "v", "a", "tau", "wrench", "point", "y", "yd")}
+    rows: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("t", "domain_index", "q", "v", "a", "tau", "wrench", "point", "y", "yd")
+    }
     durations, alphas = [], []
     t0 = 0.0
     for dv in tr.domains:
@@ -59,7 +61,9 @@ def extract_gait(tr: GaitTranscription, result: SolveResult, speed: float) -> Ga
         pin.framesForwardKinematics(model, data, q_end)
         for c in imp.contacts:
             m = tr.contact_models[c]
-            impulse[contacts.index(c)] = m.world_wrench(data.oMf[m.contact.frame_id].rotation, nlp.value(x, f"{name}.impulse[{c}]").ravel())
+            impulse[contacts.index(c)] = m.world_wrench(
+                data.oMf[m.contact.frame_id].rotation, nlp.value(x, f"{name}.impulse[{c}]").ravel()
+            )
         extra["impact_impulse"] = impulse
     step_length = float(nlp.value(x, "step_length")[0, 0])
     return GaitData(

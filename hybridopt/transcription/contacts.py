@@ -114,15 +114,23 @@ class ContactModel:
         if self.planar:
             out.append(WrenchConstraint("friction", ca.vertcat(fx - mu * fz, -fx - mu * fz)))
         elif pyramid:
-            out.append(WrenchConstraint("friction", ca.vertcat(fx - mu * fz, -fx - mu * fz, fy - mu * fz, -fy - mu * fz)))
+            out.append(
+                WrenchConstraint("friction", ca.vertcat(fx - mu * fz, -fx - mu * fz, fy - mu * fz, -fy - mu * fz))
+            )
         else:
             out.append(WrenchConstraint("friction", fx**2 + fy**2 - mu**2 * fz**2))
         if self.patch:
             (x0, x1), (y0, y1) = self.contact.spec.x_range, self.contact.spec.y_range
             # CoP (cx, cy) = (−my/fz, mx/fz) inside [x0, x1] × [y0, y1], written without division
-            out.append(WrenchConstraint("center_of_pressure", ca.vertcat(x0 * fz + my, -my - x1 * fz, y0 * fz - mx, mx - y1 * fz)))
+            out.append(
+                WrenchConstraint(
+                    "center_of_pressure", ca.vertcat(x0 * fz + my, -my - x1 * fz, y0 * fz - mx, mx - y1 * fz)
+                )
+            )
             radius = min(x1 - x0, y1 - y0) / 2  # conservative torsional friction arm
-            out.append(WrenchConstraint("torsional_friction", ca.vertcat(mz - mu * radius * fz, -mz - mu * radius * fz)))
+            out.append(
+                WrenchConstraint("torsional_friction", ca.vertcat(mz - mu * radius * fz, -mz - mu * radius * fz))
+            )
         return out
 
     def world_wrench(self, R: np.ndarray, lam: np.ndarray) -> np.ndarray:

@@ -134,9 +134,7 @@ class GaitTranscription:
         dyn = sym.rnea(q, v, a, fext=fext, kin=kin) - ca.DM(robot.B) @ tau
         velocity = ca.vertcat(*[m.velocity(sym, kin) for m in models]) if models else ca.SX.zeros(0)
         positions = ca.vertcat(*[m.position(sym, kin) for m in self.contact_models.values()])
-        rotations = ca.vertcat(
-            *[ca.vec(sym.frame_placement(kin, m.frame).R) for m in self.contact_models.values()]
-        )
+        rotations = ca.vertcat(*[ca.vec(sym.frame_placement(kin, m.frame).R) for m in self.contact_models.values()])
         heights = ca.vertcat(*[m.height(sym, kin) for m in self.contact_models.values()])
         return ca.Function(
             "node_" + "_".join(contacts or ("flight",)),
@@ -184,7 +182,9 @@ class GaitTranscription:
             for k in range(d.intervals):
                 q_next = robot.symbolic.integrate(dv.Q[:, k], h / 2 * (dv.V[:, k] + dv.V[:, k + 1]))
                 nlp.constrain("integration", f"{label}[{k}]", dv.Q[:, k + 1] - q_next)
-                nlp.constrain("integration", f"{label}[{k}]", dv.V[:, k + 1] - dv.V[:, k] - h / 2 * (dv.A[:, k] + dv.A[:, k + 1]))
+                nlp.constrain(
+                    "integration", f"{label}[{k}]", dv.V[:, k + 1] - dv.V[:, k] - h / 2 * (dv.A[:, k] + dv.A[:, k + 1])
+                )
 
             # held contacts: the contact frame keeps its node-0 placement at every later node. Node 0 itself is
             # implied by the transition into the domain, and so is J_c v = 0 there (impact, or continuity with a
@@ -212,7 +212,11 @@ class GaitTranscription:
                 if c in d.contacts:
                     continue
                 sl = self._height_slice(c)
-                last = n - 1 if touchdown is not None and touchdown.kind is GuardKind.TOUCHDOWN and touchdown.contact == c else n
+                last = (
+                    n - 1
+                    if touchdown is not None and touchdown.kind is GuardKind.TOUCHDOWN and touchdown.contact == c
+                    else n
+                )
                 for k in range(1, last):
                     nlp.constrain(f"ground_clearance[{c}]", f"{label}[{k}]", outs[k]["heights"][sl], lb=0.0, ub=np.inf)
 
@@ -345,8 +349,11 @@ class GaitTranscription:
         i, k = swing_nodes[len(swing_nodes) // 2]
         sl = self._height_slice(spec.contact)
         self.nlp.constrain(
-            f"swing_clearance[{spec.contact}]", f"{self.domains[i].prefix()}[{k}]",
-            self.node_outputs[i][k]["heights"][sl], lb=spec.min_height, ub=np.inf,
+            f"swing_clearance[{spec.contact}]",
+            f"{self.domains[i].prefix()}[{k}]",
+            self.node_outputs[i][k]["heights"][sl],
+            lb=spec.min_height,
+            ub=np.inf,
         )
 
     # ------------------------------------------------------------------------------------------ helpers

@@ -58,8 +58,12 @@ class NLPBuilder:
         size = rows * cols
         self.blocks[name] = Block(name, self._nx, (rows, cols))
         self.x.append(ca.vec(sym))
-        self.lbx.append(np.broadcast_to(np.asarray(lb, float).reshape(-1, 1) if np.ndim(lb) else lb, (rows, cols)).ravel(order="F"))
-        self.ubx.append(np.broadcast_to(np.asarray(ub, float).reshape(-1, 1) if np.ndim(ub) else ub, (rows, cols)).ravel(order="F"))
+        self.lbx.append(
+            np.broadcast_to(np.asarray(lb, float).reshape(-1, 1) if np.ndim(lb) else lb, (rows, cols)).ravel(order="F")
+        )
+        self.ubx.append(
+            np.broadcast_to(np.asarray(ub, float).reshape(-1, 1) if np.ndim(ub) else ub, (rows, cols)).ravel(order="F")
+        )
         self.x0.append(np.zeros(size))
         self._nx += size
         return sym

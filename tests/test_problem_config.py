@@ -1,0 +1,86 @@
+"""Problem files: malformed input gets an error naming file, key and problem."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hybridopt.config import check_against_robot, load_problem
+from hybridopt.errors import ConfigError
+from hybridopt.model.robot import load_robot
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def variant(tmp_path: Path, edit) -> Path:
+    data = yaml.safe_load((ROOT / "robots" / "rabbit" / "run.yaml").read_text())
+    data["robot"] = str(ROOT / "robots" / "rabbit" / "robot.yaml")
+    edit(data)
+    path = tmp_path / "problem.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+CASES = {
+    "unknown key": (lambda d: d.update(speedz=[1.0]), "speedz", "unknown key"),
+    "missing robot": (lambda d: d.update(robot="nope.yaml"), "robot", "not found"),
+    "bad guard": (lambda d: d["domains"][0]["exit"].update(guard="jump"), "domains[0].exit.guard", "unknown guard"),
+    "zero intervals": (lambda d: d["domains"][0].update(intervals=0), "domains[0]", "at least one interval"),
+    "bad duration": (lambda d: d["domains"][1].update(duration=[0.2, 0.1]), "domains[1]", "duration bounds"),
+    "bad output kind": (
+        lambda d: d["outputs"]["list"].append({"kind": "torque"}),
+        "outputs.list[4].kind",
+        "unknown output",
+    ),
+    "bad axis": (
+        lambda d: d["outputs"]["list"].append({"kind": "com", "axis": "w"}),
+        "outputs.list[4].axis",
+        "expected one of",
+    ),
+    "speeds not numbers": (lambda d: d.update(speeds=["fast"]), "speeds", "list of numbers"),
+    "negative cost": (lambda d: d.update(costs={"torque": -1.0}), "costs", "non-negative"),
+}
+
+ROBOT_CASES = {
+    "unknown contact": (lambda d: d["domains"][0].update(contacts=["left_hand"]), "domains", "unknown contacts"),
+    "touchdown of held contact": (
+        lambda d: d["domains"][0]["exit"].update(guard="touchdown"),
+        "domains",
+        "already in stance",
+    ),
+    "unknown output joint": (
+        lambda d: d["outputs"]["list"][0].update(joint="left_ankle"),
+        "outputs.list[0].joint",
+        "unknown",
+    ),
+    "unknown stance": (lambda d: d.update(stance="tail"), "stance", "unknown contact"),
+    "unknown guess joint": (lambda d: d["guess"]["pose"].update(tail=0.1), "guess.pose.tail", "unknown joint"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_malformed_problem_is_rejected_with_its_key(tmp_path: Path, case: str):
+    edit, key, problem = CASES[case]
+    path = variant(tmp_path, edit)
+    with pytest.raises(ConfigError) as info:
+        load_problem(path)
+    assert info.value.file == str(path.resolve()) and info.value.key == key
+    assert problem in info.value.problem
+
+
+@pytest.mark.parametrize("case", sorted(ROBOT_CASES))
+def test_problem_inconsistent_with_robot_is_rejected(tmp_path: Path, case: str, rabbit):
+    edit, key, problem = ROBOT_CASES[case]
+    config = load_problem(variant(tmp_path, edit))
+    with pytest.raises(ConfigError) as info:
+        check_against_robot(config, rabbit)
+    assert info.value.key == key and problem in info.value.problem
+
+
+def test_valid_problems_load(rabbit):
+    for name in ("walk.yaml", "run.yaml"):
+        config = load_problem(ROOT / "robots" / "rabbit" / name)
+        check_against_robot(config, load_robot(config.robot_file))
+        assert config.bezier_degree == 5 and len(config.outputs) == 4

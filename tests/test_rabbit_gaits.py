@@ -1,0 +1,111 @@
+"""RABBIT walking and running: the hybrid core end to end, each gait checked with independent physics."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from hybridopt.gaitlib import GaitLibrary
+from hybridopt.hybrid import plastic_impact_velocity
+from hybridopt.solve.library import solve_problem
+from hybridopt.solve.nlp import SolveError
+from hybridopt.verify import verify_library
+
+ROOT = Path(__file__).resolve().parents[1]
+WALK = ROOT / "robots" / "rabbit" / "walk.yaml"
+RUN = ROOT / "robots" / "rabbit" / "run.yaml"
+
+
+@pytest.fixture(scope="module")
+def walk_library(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("walk") / "walk.h5"
+    solve_problem(WALK, path, speeds=[0.35, 0.55, 0.75, 0.95], log=io.StringIO())
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_library(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("run") / "run.h5"
+    solve_problem(RUN, path, speeds=[1.4, 1.8], log=io.StringIO())
+    return path
+
+
+def test_walking_gaits_verify(walk_library: Path):
+    checks, library = verify_library(walk_library)
+    assert len(checks) == 4
+    for check in checks:
+        assert check.ok, (check.name, check.failures)
+        assert check.metrics["dynamics_residual"] < 1e-6
+        assert check.metrics["periodicity"] < 1e-6
+        assert check.metrics["bezier_fit"] < 1e-6
+    for name in library.names:
+        g = library.gait(name)
+        assert g.converged and g.step_length / g.step_duration == pytest.approx(g.speed, abs=1e-8)
+
+
+def test_continuation_gives_monotone_step_lengths(walk_library: Path):
+    library = GaitLibrary.open(walk_library)
+    steps = [library.gait(n).step_length for n in library.names]
+    assert np.all(np.diff(steps) > 0), steps
+
+
+def test_running_gaits_have_flight_and_verify(run_library: Path):
+    checks, library = verify_library(run_library)
+    for check in checks:
+        assert check.ok, (check.name, check.failures)
+        assert check.metrics["flight_time"] > 0.02
+        assert check.metrics["flight_min_height"] > 0
+    gait = library.gait(library.names[-1])
+    flight = gait.domain_index == gait.domains.index("flight")
+    assert np.all(gait.contact_wrench[flight] == 0)  # no force while nothing is held
+    interior = np.flatnonzero(flight)[1:-1]
+    assert np.all(gait.q[interior, 1] > gait.q[interior[0] - 1, 1] - 1.0)  # sanity: base z stays finite
+
+
+def test_impact_equals_the_closed_form_map(walk_library: Path, rabbit):
+    """The NLP's impulse-variable impact reproduces v⁺ = (I − M⁻¹Jᵀ(JM⁻¹Jᵀ)⁻¹J) v⁻ computed with Pinocchio."""
+    library = GaitLibrary.open(walk_library)
+    frame = rabbit.contact("right_foot").frame_id
+    for name in library.names:
+        g = library.gait(name)
+        q, v_minus = g.q[-1], g.extra["impact_v_minus"]
+        pin.computeJointJacobians(rabbit.model, rabbit.data, q)
+        pin.updateFramePlacements(rabbit.model, rabbit.data)
+        J = pin.getFrameJacobian(rabbit.model, rabbit.data, frame, pin.LOCAL_WORLD_ALIGNED)[[0, 2]]
+        closed = plastic_impact_velocity(rabbit.model, q, v_minus, J)
+        assert np.abs(closed - g.extra["impact_v_plus"]).max() < 1e-8
+        assert np.abs(J @ g.extra["impact_v_plus"]).max() < 1e-8
+        assert np.abs(closed - v_minus).max() > 1e-2  # the impact does change the velocity
+
+
+def test_outputs_match_the_stored_curves_and_the_reader(walk_library: Path):
+    library = GaitLibrary.open(walk_library)
+    g = library.gait(library.names[0])
+    y_d, yd_d = g.desired(g.t / g.step_duration)
+    assert np.abs(y_d - g.outputs).max() < 1e-6
+    # joint outputs: the stored outputs are the stored joint angles
+    assert np.abs(g.outputs - g.q[:, 3:7]).max() < 1e-12
+    # rates agree at the domain start, where they are imposed
+    assert np.abs(yd_d[0] - g.outputs_dot[0]).max() < 1e-6
+
+
+def test_infeasible_speed_names_the_violated_constraints_and_writes_nothing(tmp_path: Path):
+    out = tmp_path / "never.h5"
+    with pytest.raises(SolveError) as info:
+        solve_problem(WALK, out, speeds=[6.0], log=io.StringIO())
+    message = str(info.value)
+    assert "6.0 m/s" in message and "violated by" in message
+    assert any(group in message for group in ("speed", "periodicity", "hold", "integration"))
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_shipped_walking_library_is_what_the_problem_file_produces():
+    library = GaitLibrary.open(ROOT / "library" / "rabbit_walk.h5")
+    assert library.header.problem_yaml == WALK.read_text()
+    assert list(library.speeds) == pytest.approx([0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95, 1.05])
+    checks, _ = verify_library(ROOT / "library" / "rabbit_walk.h5")
+    assert all(c.ok for c in checks), [(c.name, c.failures) for c in checks if not c.ok]
