@@ -80,3 +80,17 @@ def test_feet_rest_on_the_floor_at_the_sole_height(g1: Robot, mj: mujoco.MjModel
     foot_contacts = [c for c in data.contact[: data.ncon] if floor in (c.geom1, c.geom2)]
     assert len(foot_contacts) == 8  # four spheres per foot
     assert max(abs(c.dist) for c in foot_contacts) < 1e-9
+
+
+def test_contact_sites_sit_on_the_contact_frames(g1: Robot, mj: mujoco.MjModel):
+    rng = np.random.default_rng(5)
+    data = mujoco.MjData(mj)
+    for _ in range(5):
+        q = g1.random_configuration(rng)
+        data.qpos[:], _ = mm.pin_to_mujoco(g1, q, np.zeros(g1.nv))
+        mujoco.mj_kinematics(mj, data)
+        for contact in g1.contacts:
+            placement = g1.frame_placement(q, contact.frame)
+            site = mj.site(contact.frame).id
+            assert np.allclose(data.site_xpos[site], placement.translation, atol=1e-12)
+            assert np.allclose(data.site_xmat[site].reshape(3, 3), placement.rotation, atol=1e-12)

@@ -88,6 +88,10 @@ def build_mujoco_spec(robot: Robot, floor: bool = True, actuators: bool = True) 
         plane.contype, plane.conaffinity = FLOOR_BITS
         plane.friction = [robot.spec.friction, 0.005, 0.0001]
         spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    for contact in robot.contacts:  # a site on every contact frame: where rl_consumer measures the feet
+        quat = np.zeros(4)
+        mujoco.mju_euler2Quat(quat, np.array(contact.spec.rpy), "XYZ")  # = pin rpy: Rz Ry Rx
+        spec.body(contact.body).add_site(name=contact.frame, pos=list(contact.spec.translation), quat=list(quat))
     for joint in robot.joint_names:
         spec.joint(joint).armature = float(robot.armature[robot.model.idx_vs[robot.model.getJointId(joint)]])
     if actuators:
