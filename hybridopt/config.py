@@ -15,16 +15,17 @@ from hybridopt.errors import ConfigError
 from hybridopt.hybrid import Domain, Guard, GuardKind, HybridSystem, Reset, ResetKind, Transition
 from hybridopt.yamlio import Section, load_yaml_mapping, load_yaml_text
 
+# per kind, the keys it needs, in the order of a default output name (tuples: names must not depend on the hash seed)
 OUTPUT_KINDS = {
-    "joint": {"joint"},
-    "com": {"axis"},
-    "frame_position": {"frame", "axis"},
-    "frame_rpy": {"frame", "angle"},
+    "joint": ("joint",),
+    "com": ("axis",),
+    "frame_position": ("frame", "axis"),
+    "frame_rpy": ("frame", "angle"),
 }
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
 FRICTION_MODELS = ("pyramid", "cone")
-COST_TERMS = ("torque", "joint_velocity", "joint_acceleration", "contact_force")
+COST_TERMS = ("torque", "joint_velocity", "joint_acceleration", "contact_force", "acceleration_smoothness")
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,16 @@ class ClearanceSpec:
 
 
 @dataclass(frozen=True)
+class LateralSpacingSpec:
+    """The swing ``contact`` keeps at least ``min`` metres to the side of the stance contact: ``side`` = +1 when
+    the stance contact is on the +y side (left stance), −1 otherwise."""
+
+    contact: str
+    min: float
+    side: float = 1.0
+
+
+@dataclass(frozen=True)
 class ProblemConfig:
     file: Path
     name: str
@@ -60,12 +71,16 @@ class ProblemConfig:
     speeds: tuple[float, ...]
     ipopt: dict[str, Any] = field(default_factory=dict)
     guess_pose: dict[str, float] = field(default_factory=dict)
+    output_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    lateral_spacing: LateralSpacingSpec | None = None
     output_path: Path | None = None
+    integrator: str = "trapezoidal"
+    standing_file: Path | None = None  # a problem whose single gait is stored as the library's standing pose
     text: str = ""
 
 
 def _domain(sec: Section) -> tuple[Domain, Transition]:
-    sec.reject_unknown({"name", "contacts", "intervals", "duration", "exit"})
+    sec.reject_unknown({"name", "contacts", "intervals", "duration", "exit", "integrator"})
     name = sec.get("name", str)
     contacts = sec.get("contacts", list)
     if not all(isinstance(c, str) for c in contacts):
@@ -73,7 +88,10 @@ def _domain(sec: Section) -> tuple[Domain, Transition]:
     duration = sec.floats("duration", 2)
     intervals = sec.get("intervals", int)
     try:
-        domain = Domain(name, tuple(contacts), intervals, (duration[0], duration[1]))
+        integrator = sec.get("integrator", str, None)
+        if integrator is not None and integrator not in INTEGRATORS:
+            raise sec.error("integrator", f"expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+        domain = Domain(name, tuple(contacts), intervals, (duration[0], duration[1]), integrator)
     except ValueError as exc:
         raise sec.error("", str(exc)) from None
     ex = sec.section("exit")
@@ -107,7 +125,7 @@ def _output(sec: Section, index: int) -> OutputSpec:
     kind = sec.get("kind", str)
     if kind not in OUTPUT_KINDS:
         raise sec.error("kind", f"unknown output kind {kind!r} (expected one of {', '.join(OUTPUT_KINDS)})")
-    sec.reject_unknown({"kind", "name"} | OUTPUT_KINDS[kind])
+    sec.reject_unknown({"kind", "name", *OUTPUT_KINDS[kind]})
     values = {key: sec.get(key, str) for key in OUTPUT_KINDS[kind]}
     if "axis" in values and values["axis"] not in AXES:
         raise sec.error("axis", f"expected one of {', '.join(AXES)}, got {values['axis']!r}")
@@ -115,6 +133,26 @@ def _output(sec: Section, index: int) -> OutputSpec:
         raise sec.error("angle", f"expected one of {', '.join(ANGLES)}, got {values['angle']!r}")
     default_name = ":".join([kind, *values.values()])
     return OutputSpec(name=sec.get("name", str, default_name), kind=kind, **values)
+
+
+INTEGRATORS = ("trapezoidal", "semi_implicit_euler")
+
+
+def _integrator(root: Section) -> str:
+    value = root.get("integrator", str, "trapezoidal")
+    if value not in INTEGRATORS:
+        raise root.error("integrator", f"expected one of {', '.join(INTEGRATORS)}, got {value!r}")
+    return value
+
+
+def _standing_file(root: Section, path: Path) -> Path | None:
+    value = root.get("standing", str, None)
+    if value is None:
+        return None
+    standing = (path.parent / value).resolve()
+    if not standing.is_file():
+        raise root.error("standing", f"standing problem file not found: {standing}")
+    return standing
 
 
 def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
@@ -142,6 +180,10 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "solver",
             "output",
             "guess",
+            "output_bounds",
+            "lateral_spacing",
+            "standing",
+            "integrator",
         }
     )
     robot_file = (path.parent / root.get("robot", str)).resolve()
@@ -174,6 +216,25 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         c = root.section("clearance")
         c.reject_unknown({"contact", "min_height"})
         clearance = ClearanceSpec(c.get("contact", str), c.get("min_height", float))
+    bounds_sec = root.section("output_bounds", {})
+    output_bounds: dict[str, tuple[float, float]] = {}
+    for key in bounds_sec.data:
+        lo, hi = bounds_sec.floats(str(key), 2)
+        if str(key) not in names:
+            raise bounds_sec.error(str(key), f"not an output name (outputs: {', '.join(names)})")
+        if not lo < hi:
+            raise bounds_sec.error(str(key), f"expected [lower, upper] with lower < upper, got [{lo}, {hi}]")
+        output_bounds[str(key)] = (lo, hi)
+    spacing = None
+    if "lateral_spacing" in root:
+        sp_sec = root.section("lateral_spacing")
+        sp_sec.reject_unknown({"contact", "min", "side"})
+        side = sp_sec.get("side", str, "left")
+        if side not in ("left", "right"):
+            raise sp_sec.error("side", f"the stance side: 'left' or 'right', got {side!r}")
+        spacing = LateralSpacingSpec(
+            sp_sec.get("contact", str), sp_sec.get("min", float), 1.0 if side == "left" else -1.0
+        )
     costs_sec = root.section("costs", {"torque": 1.0})
     costs_sec.reject_unknown(set(COST_TERMS))
     costs = {k: costs_sec.get(k, float) for k in costs_sec.data}
@@ -205,7 +266,11 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         speeds=speeds,
         ipopt=dict(solver.section("ipopt", {}).data),
         guess_pose={str(k): float(v) for k, v in pose.items()},
+        output_bounds=output_bounds,
+        lateral_spacing=spacing,
         output_path=(path.parent / output).resolve() if output else None,
+        standing_file=_standing_file(root, path),
+        integrator=_integrator(root),
         text=text,
     )
 
@@ -224,6 +289,8 @@ def check_against_robot(config: ProblemConfig, robot) -> None:
         raise ConfigError(
             config.file, "stance", f"unknown contact {config.stance_contact!r} (robot has {sorted(contact_names)})"
         )
+    if config.lateral_spacing is not None and config.lateral_spacing.contact not in contact_names:
+        raise ConfigError(config.file, "lateral_spacing.contact", f"unknown contact {config.lateral_spacing.contact!r}")
     if config.clearance is not None and config.clearance.contact not in contact_names:
         raise ConfigError(config.file, "clearance.contact", f"unknown contact {config.clearance.contact!r}")
     for joint in config.guess_pose:

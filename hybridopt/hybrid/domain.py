@@ -14,6 +14,7 @@ class Domain:
     contacts: tuple[str, ...]
     intervals: int
     duration: tuple[float, float]
+    integrator: str | None = None  # None: the problem's default
 
     def __post_init__(self) -> None:
         if self.intervals < 1:

@@ -9,9 +9,12 @@ Crude, but consistent enough for IPOPT to start from, and only ever used for the
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from hybridopt.bezier import bezier_fit
+from hybridopt.hybrid import plastic_impact_velocity
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 
 
@@ -37,6 +40,31 @@ def _anchor(tr: GaitTranscription, q: np.ndarray, contact: str, target: np.ndarr
     return q
 
 
+def _hold_by_ik(
+    tr: GaitTranscription, q: np.ndarray, contact: str, target: pin.SE3, iterations: int = 30
+) -> np.ndarray:
+    """Move the robot (joints mostly: the base orientation is expensive) until ``contact`` sits exactly at ``target``:
+    a damped, weighted Gauss-Newton on log6, so a patch lands flat where the guess wants it."""
+    robot = tr.robot
+    model, data = robot.model, robot.data
+    frame = robot.contact(contact).frame_id
+    weights = np.ones(robot.nv)
+    if robot.free_flyer:
+        weights[3:6] = 100.0
+    w_inv = np.diag(1.0 / weights)
+    q = q.copy()
+    for _ in range(iterations):
+        pin.framesForwardKinematics(model, data, q)
+        error = pin.log6(target.actInv(data.oMf[frame])).vector
+        if np.abs(error).max() < 1e-10:
+            break
+        J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL)
+        J = pin.Jlog6(target.actInv(data.oMf[frame])) @ J
+        step = -w_inv @ J.T @ np.linalg.solve(J @ w_inv @ J.T + 1e-8 * np.eye(6), error)
+        q = pin.integrate(model, q, step)
+    return q
+
+
 def initial_guess(tr: GaitTranscription, speed: float) -> np.ndarray:
     robot, cfg, nlp = tr.robot, tr.config, tr.nlp
     durations = [0.5 * (d.domain.duration[0] + d.domain.duration[1]) for d in tr.domains]
@@ -48,9 +76,17 @@ def initial_guess(tr: GaitTranscription, speed: float) -> np.ndarray:
     landing = tr.mirrored_contact(stance) if tr.system.mirror else stance
     axes = [0, 2]
     q_first = _anchor(tr, start, stance, np.zeros(3), axes)
+    patch = tr.contact_models[stance].patch
+    if patch:  # the sole starts flat on the ground, as the impact before it left it
+        p = robot.frame_placement(q_first, robot.contact(stance).frame).translation
+        q_first = _hold_by_ik(tr, q_first, stance, pin.SE3(np.eye(3), np.array([0.0, p[1], 0.0])))
+        start = q_first
+        end = robot.mirror_q(q_first) if tr.system.mirror else q_first.copy()
+    stance_placement = robot.frame_placement(q_first, robot.contact(stance).frame)
     q_last = _anchor(tr, end, landing, np.array([step, 0.0, 0.0]), axes)
 
     x0 = nlp.initial_guess()
+    guesses = []
     t0 = 0.0
     for dv, T in zip(tr.domains, durations, strict=True):
         n = dv.domain.nodes
@@ -61,6 +97,8 @@ def initial_guess(tr: GaitTranscription, speed: float) -> np.ndarray:
             q = pin.interpolate(robot.model, start, end, sigma)
             if stance in dv.domain.contacts:
                 q = _anchor(tr, q, stance, np.zeros(3), axes)
+                if patch:
+                    q = _hold_by_ik(tr, q, stance, stance_placement)
             else:  # in the air: glide between the take-off and landing placements of the base
                 base = pin.interpolate(robot.model, q_first, q_last, sigma)
                 q = base if not robot.free_flyer else np.concatenate([base[:7], q[7:]])
@@ -81,16 +119,40 @@ def initial_guess(tr: GaitTranscription, speed: float) -> np.ndarray:
         nlp.set_initial(x0, f"{dv.prefix()}.duration", T)
         for c, lam in LAM.items():
             nlp.set_initial(x0, f"{dv.prefix()}.lambda[{c}]", lam)
+        guesses.append((dv, Q, V))
         t0 += T
+    _fit_curves(tr, x0, guesses)
     nlp.set_initial(x0, "step_length", step)
     for i, imp in tr.impacts.items():
-        nlp.set_initial(x0, f"{tr.domains[i].prefix()}.v_plus", 0.0)
+        dv, Q, V = guesses[i]
+        J = np.vstack([_contact_jacobian(tr, Q[:, -1], c) for c in imp.contacts])
+        nlp.set_initial(x0, f"{dv.prefix()}.v_plus", plastic_impact_velocity(robot.model, Q[:, -1], V[:, -1], J))
         for c in imp.IMPULSE:
             m = tr.contact_models[c]
             value = np.zeros(m.dim)
             value[m.normal_index] = robot.mass * 0.3  # a plausible landing impulse (N s)
             nlp.set_initial(x0, f"{tr.domains[i].prefix()}.impulse[{c}]", value)
     return x0
+
+
+def _fit_curves(tr: GaitTranscription, x0: np.ndarray, guesses) -> None:
+    """Start the Bézier coefficients at the least-squares fit of the guessed outputs, not at zero."""
+    if not tr.n_out:
+        return
+    for dv, Q, _ in guesses:
+        p_ref = np.array(ca.Function("p_ref", [tr.nlp.problem()["x"]], [tr.reference_point(dv.index)])(x0)).ravel()
+        Y = np.array([np.array(tr.y_fn(Q[:, k], p_ref)).ravel() for k in range(Q.shape[1])])
+        s = np.linspace(0.0, 1.0, Q.shape[1])
+        tr.nlp.set_initial(x0, f"{dv.prefix()}.alpha", bezier_fit(s, Y, tr.degree))
+
+
+def _contact_jacobian(tr: GaitTranscription, q: np.ndarray, contact: str) -> np.ndarray:
+    robot = tr.robot
+    m = tr.contact_models[contact]
+    pin.computeJointJacobians(robot.model, robot.data, q)
+    pin.updateFramePlacements(robot.model, robot.data)
+    ref = pin.LOCAL if m.patch else pin.LOCAL_WORLD_ALIGNED
+    return pin.getFrameJacobian(robot.model, robot.data, m.contact.frame_id, ref)[m.rows]
 
 
 def _inverse_dynamics(tr: GaitTranscription, dv, Q, V, A):

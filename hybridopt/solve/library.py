@@ -47,7 +47,15 @@ def solve_problem(
     if path is None:
         raise ValueError(f"{config.file}: no output path (give -o or set 'output' in the problem file)")
     report = solve_library(tr, list(speeds or config.speeds), config.ipopt, log=log)
-    write_library(path, library_header(robot, config), report.gaits)
+    standing = None
+    if config.standing_file is not None:
+        _, stand_config, stand_tr = build(config.standing_file)
+        if [o.name for o in stand_config.outputs] != [o.name for o in config.outputs]:
+            raise ValueError(f"{config.standing_file}: the standing pose must have the library's outputs")
+        stand = solve_library(stand_tr, list(stand_config.speeds), stand_config.ipopt, log=log)
+        standing = next(iter(stand.gaits.values()))
+    write_library(path, library_header(robot, config), report.gaits, standing=standing)
     if log:
-        print(f"wrote {path} ({len(report.gaits)} gaits)", file=log)
+        extra = " + standing pose" if standing is not None else ""
+        print(f"wrote {path} ({len(report.gaits)} gaits{extra})", file=log)
     return path, report

@@ -3,7 +3,7 @@
 Per domain and node: q, v, a, τ and the wrench λ of every held contact. Constraints, each a named group:
 
 - ``dynamics``: RNEA(q, v, a) − Bτ − Σ J_cᵀλ_c = 0 at every node (inverse-dynamics form: no mass-matrix inverse);
-- ``integration``: trapezoidal collocation, q_{k+1} = q_k ⊕ h(v_k + v_{k+1})/2, v_{k+1} = v_k + h(a_k + a_{k+1})/2,
+- ``integration``: trapezoidal collocation or semi-implicit Euler between nodes (see :meth:`_integration`),
   h = T_d / intervals with the duration T_d a decision variable;
 - ``hold[c]``: held contacts keep the placement they had at the domain's start;
 - ``friction[c]``, ``center_of_pressure[c]``, ``torsional_friction[c]``; the normal force ≥ 0 is a bound;
@@ -31,7 +31,6 @@ from hybridopt.transcription.contacts import ContactModel
 from hybridopt.transcription.nlp_builder import NLPBuilder
 from hybridopt.transcription.outputs import output_functions
 
-TRAPEZOID = "trapezoidal"
 
 
 @dataclass
@@ -178,13 +177,7 @@ class GaitTranscription:
                 nlp.constrain("dynamics", f"{label}[{k}]", res["dyn"])
             self.node_outputs.append(outs)
 
-            # trapezoidal collocation
-            for k in range(d.intervals):
-                q_next = robot.symbolic.integrate(dv.Q[:, k], h / 2 * (dv.V[:, k] + dv.V[:, k + 1]))
-                nlp.constrain("integration", f"{label}[{k}]", dv.Q[:, k + 1] - q_next)
-                nlp.constrain(
-                    "integration", f"{label}[{k}]", dv.V[:, k + 1] - dv.V[:, k] - h / 2 * (dv.A[:, k] + dv.A[:, k + 1])
-                )
+            self._integration(dv, h, label)
 
             # held contacts: the contact frame keeps its node-0 placement at every later node. Node 0 itself is
             # implied by the transition into the domain, and so is J_c v = 0 there (impact, or continuity with a
@@ -234,21 +227,75 @@ class GaitTranscription:
                 basis_cache[n] = (bernstein_basis(s, self.degree), bernstein_derivative_basis(s, self.degree))
             basis, dbasis = basis_cache[n]
             if self.n_out:
+                # outputs of a held contact's frame are constant in this domain; collocating them would repeat
+                # the hold constraint (a rank-deficient Jacobian), so their curve is pinned to the node-0 value
+                held = np.array([self._output_is_held(o, d) for o in cfg.outputs])
+                free = np.flatnonzero(~held)
+                ys = [self.y_fn(dv.Q[:, k], p_ref_last) for k in range(n)]
                 for k in range(n):
-                    y = self.y_fn(dv.Q[:, k], p_ref_last)
-                    nlp.constrain("outputs", f"{label}[{k}]", y - dv.ALPHA @ ca.DM(basis[k]))
+                    nlp.constrain("outputs", f"{label}[{k}]", ys[k][free] - dv.ALPHA[free, :] @ ca.DM(basis[k]))
+                    self._output_bounds(label, k, ys[k])
+                for i in np.flatnonzero(held):
+                    nlp.constrain("held_outputs", f"{label}[{cfg.outputs[i].name}]", dv.ALPHA[i, :].T - ys[0][i])
                 ydot = self.ydot_fn(dv.Q[:, 0], dv.V[:, 0], p_ref_last)
-                nlp.constrain("output_rates", f"{label}[0]", ydot * dv.T - dv.ALPHA @ ca.DM(dbasis[0]))
+                nlp.constrain("output_rates", f"{label}[0]", ydot[free] * dv.T - dv.ALPHA[free, :] @ ca.DM(dbasis[0]))
+            self._lateral_spacing(label, outs, p_ref_last, d)
 
             self._costs(dv)
 
         self._transitions()
+        if robot.free_flyer:
+            # integrate (q ⊗ exp ω) and the mirror preserve the quaternion's norm, so nothing else fixes it: without
+            # this row the optimizer may shrink the quaternion until the base rotation means nothing
+            quat = self.domains[0].Q[3:7, 0]
+            nlp.constrain("quaternion_norm", f"{self.domains[0].prefix()}[0]", ca.dot(quat, quat) - 1.0)
         # translation gauge: the stance contact starts at x = 0
         ci = self._contact_index(stance)
         nlp.constrain("gauge", "x0", self.node_outputs[0][0]["positions"][3 * ci])
         total = sum(dv.T for dv in self.domains)
         nlp.constrain("speed", "step", self.step_length - self.speed * total)
         self._clearance()
+
+    def _integration(self, dv: DomainVariables, h: ca.SX, label: str) -> None:
+        """Collocation between consecutive nodes.
+
+        trapezoidal: q_{k+1} = q_k ⊕ h(v_k + v_{k+1})/2, v_{k+1} = v_k + h(a_k + a_{k+1})/2 — second order, but with
+        positions pinned at every node (holds, outputs) v and a may alternate from node to node.
+        semi_implicit_euler: v_{k+1} = v_k + h a_k, q_{k+1} = q_k ⊕ h v_{k+1} — first order, no alternating mode,
+        smooth contact forces; but in flight its error lets the optimizer create angular momentum, so flight
+        domains should stay trapezoidal. A domain's ``integrator`` overrides the problem's.
+        """
+        Q, V, A = dv.Q, dv.V, dv.A
+        euler = (dv.domain.integrator or self.config.integrator) == "semi_implicit_euler"
+        if euler:  # a_N enters no integration step: tie it to a_{N-1} so the last node's forces are not arbitrary
+            self.nlp.constrain("integration", f"{label}[end]", A[:, -1] - A[:, -2])
+        for k in range(dv.domain.intervals):
+            if euler:
+                q_step, v_step = h * V[:, k + 1], h * A[:, k]
+            else:
+                q_step, v_step = h / 2 * (V[:, k] + V[:, k + 1]), h / 2 * (A[:, k] + A[:, k + 1])
+            self.nlp.constrain("integration", f"{label}[{k}]", Q[:, k + 1] - self.robot.symbolic.integrate(Q[:, k], q_step))
+            self.nlp.constrain("integration", f"{label}[{k}]", V[:, k + 1] - V[:, k] - v_step)
+
+    def _output_is_held(self, out, domain: Domain) -> bool:
+        held_frames = {self.contact_models[c].frame for c in domain.contacts}
+        return out.kind in ("frame_position", "frame_rpy") and out.frame in held_frames
+
+    def _output_bounds(self, label: str, k: int, y: ca.SX) -> None:
+        for i, out in enumerate(self.config.outputs):
+            if out.name in self.config.output_bounds:
+                lo, hi = self.config.output_bounds[out.name]
+                self.nlp.constrain(f"output_bounds[{out.name}]", f"{label}[{k}]", y[i], lb=lo, ub=hi)
+
+    def _lateral_spacing(self, label: str, outs, p_ref: ca.SX, domain: Domain) -> None:
+        """The swing contact stays at least ``min`` to the side of the stance contact (no crossed feet)."""
+        spec = self.config.lateral_spacing
+        if spec is None or spec.contact in domain.contacts:
+            return
+        ci = self._contact_index(spec.contact)
+        for k in range(1, len(outs)):
+            gap = (p_ref[1] - outs[k]["positions"][3 * ci + 1]) * spec.side
+            self.nlp.constrain(f"lateral_spacing[{spec.contact}]", f"{label}[{k}]", gap, lb=spec.min, ub=np.inf)
 
     def _costs(self, dv: DomainVariables) -> None:
         d = dv.domain
@@ -269,6 +316,10 @@ class GaitTranscription:
                     terms.append(ca.sumsqr(dv.A[v_idx, k]))
                 elif name == "contact_force":
                     terms.append(sum((ca.sumsqr(dv.LAM[c][:, k]) for c in d.contacts), ca.SX(0)))
+                elif name == "acceleration_smoothness":
+                    # trapezoidal collocation fixes a_k + a_{k+1} only, so an alternating a (and, in stance, an
+                    # alternating contact force) would cost nothing: penalize consecutive differences
+                    terms.append(ca.sumsqr(dv.A[:, min(k + 1, d.nodes - 1)] - dv.A[:, k]))
             self.nlp.minimize(name, weight * h * sum(float(wk) * t for wk, t in zip(w, terms, strict=True)))
 
     def _transitions(self) -> None:

@@ -8,6 +8,7 @@ domains:
   - name: single_support
     contacts: [left_foot]
     intervals: 20
+    integrator: semi_implicit_euler
     duration: [0.12, 0.5]
     exit: {guard: liftoff, contact: left_foot, reset: identity}
   - name: flight
@@ -22,6 +23,9 @@ outputs:
     - {kind: joint, joint: left_knee}
     - {kind: joint, joint: right_hip}
     - {kind: joint, joint: right_knee}
+# stance: semi-implicit Euler (smooth contact forces); flight: trapezoidal (Euler's error would let the
+# optimizer create angular momentum in the air)
+integrator: trapezoidal
 friction: pyramid
 clearance: {contact: right_foot, min_height: 0.05}
 costs: {torque: 1.0}

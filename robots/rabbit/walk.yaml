@@ -17,6 +17,9 @@ outputs:
     - {kind: joint, joint: left_knee}
     - {kind: joint, joint: right_hip}
     - {kind: joint, joint: right_knee}
+# semi-implicit Euler: trapezoidal collocation with joint positions pinned at every node lets velocities and
+# contact forces alternate from node to node; Euler keeps the forces smooth
+integrator: semi_implicit_euler
 friction: pyramid
 clearance: {contact: right_foot, min_height: 0.03}
 costs: {torque: 1.0}
