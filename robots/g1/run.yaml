@@ -1,0 +1,65 @@
+# Unitree G1 running library: half-gait = single support (left stance) → take-off → flight → impact of the right
+# foot + left/right relabelling, periodic. The paper's 27 outputs, 5th-degree Bézier per domain, positions relative
+# to the stance foot (in flight: its last location). Speeds solved fastest first, each warm-started from the last.
+name: g1_run
+robot: robot.yaml
+stance: left_foot
+mirror: true
+domains:
+  - name: single_support
+    contacts: [left_foot]
+    intervals: 16
+    duration: [0.12, 0.40]
+    exit: {guard: liftoff, contact: left_foot, reset: identity}
+  - name: flight
+    contacts: []
+    intervals: 20
+    duration: [0.04, 0.20]
+    exit: {guard: touchdown, contact: right_foot, reset: impact}
+outputs:
+  degree: 5
+  list:
+    - {name: com_x, kind: com, axis: x}
+    - {name: com_y, kind: com, axis: y}
+    - {name: com_z, kind: com, axis: z}
+    - {name: pelvis_roll, kind: frame_rpy, frame: pelvis, angle: roll}
+    - {name: pelvis_pitch, kind: frame_rpy, frame: pelvis, angle: pitch}
+    - {name: pelvis_yaw, kind: frame_rpy, frame: pelvis, angle: yaw}
+    - {name: swing_foot_x, kind: frame_position, frame: right_sole, axis: x}
+    - {name: swing_foot_y, kind: frame_position, frame: right_sole, axis: y}
+    - {name: swing_foot_z, kind: frame_position, frame: right_sole, axis: z}
+    - {name: swing_foot_roll, kind: frame_rpy, frame: right_sole, angle: roll}
+    - {name: swing_foot_pitch, kind: frame_rpy, frame: right_sole, angle: pitch}
+    - {name: swing_foot_yaw, kind: frame_rpy, frame: right_sole, angle: yaw}
+    - {name: stance_foot_x, kind: frame_position, frame: left_sole, axis: x}
+    - {name: stance_foot_y, kind: frame_position, frame: left_sole, axis: y}
+    - {name: stance_foot_z, kind: frame_position, frame: left_sole, axis: z}
+    - {name: stance_foot_roll, kind: frame_rpy, frame: left_sole, angle: roll}
+    - {name: stance_foot_pitch, kind: frame_rpy, frame: left_sole, angle: pitch}
+    - {name: stance_foot_yaw, kind: frame_rpy, frame: left_sole, angle: yaw}
+    - {name: waist_yaw, kind: joint, joint: waist_yaw_joint}
+    - {name: left_shoulder_pitch, kind: joint, joint: left_shoulder_pitch_joint}
+    - {name: left_shoulder_roll, kind: joint, joint: left_shoulder_roll_joint}
+    - {name: left_shoulder_yaw, kind: joint, joint: left_shoulder_yaw_joint}
+    - {name: left_elbow, kind: joint, joint: left_elbow_joint}
+    - {name: right_shoulder_pitch, kind: joint, joint: right_shoulder_pitch_joint}
+    - {name: right_shoulder_roll, kind: joint, joint: right_shoulder_roll_joint}
+    - {name: right_shoulder_yaw, kind: joint, joint: right_shoulder_yaw_joint}
+    - {name: right_elbow, kind: joint, joint: right_elbow_joint}
+friction: pyramid
+clearance: {contact: right_foot, min_height: 0.06}
+# keep it looking like running: an upright pelvis, feet that do not cross
+output_bounds:
+  pelvis_roll: [-0.2618, 0.2618]   # ±15°
+  pelvis_pitch: [-0.3491, 0.3491]  # ±20°
+  pelvis_yaw: [-0.2618, 0.2618]    # ±15°
+lateral_spacing: {contact: right_foot, min: 0.12, side: left}
+costs: {torque: 1.0, acceleration_smoothness: 1.0e-4}
+speeds: [3.0, 2.9, 2.8, 2.7, 2.6, 2.5, 2.4, 2.3, 2.2, 2.1, 2.0, 1.9, 1.8, 1.7, 1.6, 1.5, 1.4, 1.3, 1.2, 1.1]
+guess:
+  pose: {left_hip_pitch_joint: -0.6, left_knee_joint: 0.6, left_ankle_pitch_joint: -0.2,
+         right_hip_pitch_joint: 0.3, right_knee_joint: 1.2, right_ankle_pitch_joint: -0.4,
+         left_shoulder_pitch_joint: 0.3, right_shoulder_pitch_joint: -0.3, left_elbow_joint: 0.9, right_elbow_joint: 0.9,
+         left_shoulder_roll_joint: 0.2, right_shoulder_roll_joint: -0.2}
+standing: stand.yaml
+output: ../../library/g1_run.h5
