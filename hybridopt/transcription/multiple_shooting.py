@@ -32,7 +32,6 @@ from hybridopt.transcription.nlp_builder import NLPBuilder
 from hybridopt.transcription.outputs import output_functions
 
 
-
 @dataclass
 class DomainVariables:
     index: int
@@ -274,7 +273,9 @@ class GaitTranscription:
                 q_step, v_step = h * V[:, k + 1], h * A[:, k]
             else:
                 q_step, v_step = h / 2 * (V[:, k] + V[:, k + 1]), h / 2 * (A[:, k] + A[:, k + 1])
-            self.nlp.constrain("integration", f"{label}[{k}]", Q[:, k + 1] - self.robot.symbolic.integrate(Q[:, k], q_step))
+            self.nlp.constrain(
+                "integration", f"{label}[{k}]", Q[:, k + 1] - self.robot.symbolic.integrate(Q[:, k], q_step)
+            )
             self.nlp.constrain("integration", f"{label}[{k}]", V[:, k + 1] - V[:, k] - v_step)
 
     def _output_is_held(self, out, domain: Domain) -> bool:
