@@ -25,7 +25,7 @@ OUTPUT_KINDS = {
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
 FRICTION_MODELS = ("pyramid", "cone")
-COST_TERMS = ("torque", "joint_velocity", "joint_acceleration", "contact_force", "acceleration_smoothness")
+COST_TERMS = ("torque", "joint_velocity", "joint_acceleration", "contact_force", "acceleration_smoothness", "posture")
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,7 @@ class ProblemConfig:
     lateral_spacing: LateralSpacingSpec | None = None
     output_path: Path | None = None
     integrator: str = "trapezoidal"
+    cold_start: str = "direct"  # or "relaxed": solve without virtual constraints first (hybridopt.solve.initial_guess)
     standing_file: Path | None = None  # a problem whose single gait is stored as the library's standing pose
     text: str = ""
 
@@ -145,6 +146,13 @@ def _integrator(root: Section) -> str:
     return value
 
 
+def _cold_start(root: Section) -> str:
+    value = root.get("cold_start", str, "direct")
+    if value not in ("direct", "relaxed"):
+        raise root.error("cold_start", f"expected 'direct' or 'relaxed', got {value!r}")
+    return value
+
+
 def _standing_file(root: Section, path: Path) -> Path | None:
     value = root.get("standing", str, None)
     if value is None:
@@ -184,6 +192,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "lateral_spacing",
             "standing",
             "integrator",
+            "cold_start",
         }
     )
     robot_file = (path.parent / root.get("robot", str)).resolve()
@@ -271,6 +280,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         output_path=(path.parent / output).resolve() if output else None,
         standing_file=_standing_file(root, path),
         integrator=_integrator(root),
+        cold_start=_cold_start(root),
         text=text,
     )
 

@@ -321,6 +321,13 @@ def verify_library(path: str | Path, robot_file: str | Path | None = None) -> tu
         mj = build_mujoco_model(robot)
         mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     checks = [check_gait(robot, problem, library.gait(name), mujoco_model=mj) for name in library.names]
+    if library.standing is not None:
+        if problem.standing_file is None:
+            raise ValueError(f"{path}: has a standing pose but its problem names no standing problem file")
+        standing = load_problem(problem.standing_file)
+        check = check_gait(robot, standing, library.standing, mujoco_model=mj)
+        check.name = "standing"
+        checks.append(check)
     return checks, library
 
 

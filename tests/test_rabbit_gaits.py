@@ -109,3 +109,62 @@ def test_shipped_walking_library_is_what_the_problem_file_produces():
     assert list(library.speeds) == pytest.approx([0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95, 1.05])
     checks, _ = verify_library(ROOT / "library" / "rabbit_walk.h5")
     assert all(c.ok for c in checks), [(c.name, c.failures) for c in checks if not c.ok]
+
+
+STAND = """
+name: rabbit_stand
+robot: {robot}
+stance: left_foot
+mirror: false
+domains:
+  - name: double_support
+    contacts: [left_foot, right_foot]
+    intervals: 6
+    duration: [0.5, 0.5]
+    exit: {{reset: identity}}
+outputs:
+  degree: 5
+  list:
+    - {{kind: joint, joint: left_hip}}
+    - {{kind: joint, joint: right_hip}}
+costs: {{torque: 1.0, joint_velocity: 10.0, posture: 10.0, contact_force: 1.0e-4}}
+speeds: [0.0]
+guess:
+  pose: {{left_hip: -0.2, left_knee: 0.4, right_hip: 0.2, right_knee: 0.1}}
+"""
+
+
+def test_standing_pose_is_static_and_stored_with_the_library(tmp_path: Path):
+    """A double-support, non-mirrored, zero-speed problem gives a static pose; `standing:` stores it in the file.
+    (With both point feet held RABBIT keeps 3 degrees of freedom, so it stands with 2 outputs, the hips.)"""
+    stand = tmp_path / "stand.yaml"
+    stand.write_text(STAND.format(robot=ROOT / "robots" / "rabbit" / "robot.yaml"))
+    walk = tmp_path / "walk.yaml"
+    text = WALK.read_text().replace("robot: robot.yaml", f"robot: {ROOT / 'robots' / 'rabbit' / 'robot.yaml'}")
+    text = text.replace("    - {kind: joint, joint: left_knee}\n", "").replace(
+        "    - {kind: joint, joint: right_knee}\n", ""
+    )
+    walk.write_text(text.replace("output: ../../library/rabbit_walk.h5", f"standing: {stand}\noutput: out.h5"))
+    path, _ = solve_problem(walk, speeds=[0.6], log=io.StringIO())
+    library = GaitLibrary.open(path)
+    standing = library.standing
+    assert standing is not None and standing.speed == 0.0
+    assert np.abs(standing.v).max() < 1e-2  # static to within millimetres per second
+    assert np.all(standing.contact_wrench[:, :, 2] > 0)  # both feet carry weight
+    checks, _ = verify_library(path)
+    assert [c.name for c in checks] == ["v0_600", "standing"]
+    assert all(c.ok for c in checks), [(c.name, c.failures) for c in checks]
+
+
+def test_relaxed_start_then_full_problem_converges(rabbit):
+    """The two-stage start (no virtual constraints, then fitted curves) leads the full problem to convergence."""
+    from hybridopt.solve.initial_guess import relaxed_guess
+    from hybridopt.solve.library import build
+    from hybridopt.solve.nlp import NLPSolver
+
+    _, config, tr = build(RUN)
+    x0 = relaxed_guess(tr, 1.6)
+    alpha = tr.nlp.value(x0, f"{tr.domains[0].prefix()}.alpha")
+    assert np.abs(alpha).max() > 0.1  # the curves were fitted to the relaxed motion, not left at zero
+    result = NLPSolver(tr.nlp, config.ipopt).solve(x0, np.array([1.6]))
+    assert result.converged and result.max_violation < 1e-8

@@ -16,7 +16,7 @@ from typing import TextIO
 import numpy as np
 
 from hybridopt.gaitlib import GaitData
-from hybridopt.solve.initial_guess import initial_guess
+from hybridopt.solve.initial_guess import initial_guess, relaxed_guess
 from hybridopt.solve.nlp import NLPSolver, SolveError, SolveResult
 from hybridopt.solve.solution import extract_gait
 from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -76,6 +76,11 @@ def solve_library(
             file=log,
         )
         print(HEADER, file=log)
+    if tr.config.cold_start == "relaxed" and guess is initial_guess:
+
+        def guess(tr: GaitTranscription, speed: float) -> np.ndarray:
+            return relaxed_guess(tr, speed, ipopt, log)
+
     previous: SolveResult | None = None
     for speed in speeds:
         x0 = guess(tr, speed) if previous is None else previous.x

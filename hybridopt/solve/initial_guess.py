@@ -182,3 +182,28 @@ def _inverse_dynamics(tr: GaitTranscription, dv, Q, V, A):
             LAM[c][:, k] = lam
             offset += dim
     return TAU, LAM
+
+
+def relaxed_guess(tr: GaitTranscription, speed: float, ipopt: dict | None = None, log=None) -> np.ndarray:
+    """Two-stage start for hard problems: solve without the virtual constraints from :func:`initial_guess`, then
+    fit the Bézier curves to that motion. The relaxed NLP has the same variables, so its solution is a guess
+    for ``tr`` as it is."""
+    from hybridopt.solve.nlp import NLPSolver
+
+    relaxed = GaitTranscription(tr.robot, tr.config, virtual_constraints=False)
+    solver = NLPSolver(relaxed.nlp, ipopt)
+    result = solver.solve(initial_guess(relaxed, speed), np.array([speed]), raise_on_failure=False)
+    if log:
+        print(
+            f"  relaxed start (no virtual constraints): {result.status}, {result.iterations} iterations, "
+            f"{result.solve_time_s:.1f} s (+{solver.build_time_s:.1f} s build)",
+            file=log,
+            flush=True,
+        )
+    x0 = result.x.copy()
+    guesses = []
+    for dv in tr.domains:
+        Q = tr.nlp.value(x0, f"{dv.prefix()}.q")
+        guesses.append((dv, Q, tr.nlp.value(x0, f"{dv.prefix()}.v")))
+    _fit_curves(tr, x0, guesses)
+    return x0

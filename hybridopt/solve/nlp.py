@@ -20,6 +20,8 @@ DEFAULT_IPOPT: dict[str, Any] = {
     "mumps_scaling": 0,
     "tol": 1e-8,
     "constr_viol_tol": 1e-9,
+    # "acceptable" must still mean physically consistent: IPOPT's default accepts violations up to 1e-2
+    "acceptable_constr_viol_tol": 1e-8,
     "max_iter": 1000,
     "print_level": 0,
     "sb": "yes",

@@ -65,9 +65,13 @@ def _trapezoid_weights(n: int) -> np.ndarray:
 class GaitTranscription:
     """Builds the NLP of one half-gait problem. The robot and config are only read."""
 
-    def __init__(self, robot: Robot, config: ProblemConfig):
+    def __init__(self, robot: Robot, config: ProblemConfig, virtual_constraints: bool = True):
+        """``virtual_constraints=False`` builds the same NLP (same variables, so solutions transfer) without the
+        Bézier equalities, the curve coefficients fixed at 0: a much easier problem whose solution, with curves
+        fitted to it, is a good start for the full one (see :func:`hybridopt.solve.initial_guess.relaxed_guess`)."""
         self.robot = robot
         self.config = config
+        self.virtual_constraints = virtual_constraints
         self.system = config.system
         self.nlp = NLPBuilder()
         self.speed = self.nlp.parameter("speed")
@@ -78,6 +82,8 @@ class GaitTranscription:
         self.domains = [self._domain_variables(i, d) for i, d in enumerate(self.system.domains)]
         self.step_length = self.nlp.variable("step_length", 1, 1, lb=0.0)
         self.impacts: dict[int, ImpactVariables] = {}
+        self._joint_q = [robot.model.idx_qs[robot.model.getJointId(j)] for j in robot.joint_names]
+        self._posture = np.array([config.guess_pose.get(j, 0.0) for j in robot.joint_names])
         self._reference_points: list[ca.SX] = []
         self._build()
 
@@ -111,7 +117,13 @@ class GaitTranscription:
             TAU=nlp.variable(f"{name}.tau", robot.nu, n, lb=-robot.effort_limit, ub=robot.effort_limit),
             LAM=lam,
             T=nlp.variable(f"{name}.duration", 1, 1, lb=domain.duration[0], ub=domain.duration[1]),
-            ALPHA=nlp.variable(f"{name}.alpha", self.n_out, self.degree + 1),
+            ALPHA=nlp.variable(
+                f"{name}.alpha",
+                self.n_out,
+                self.degree + 1,
+                lb=-np.inf if self.virtual_constraints else 0.0,
+                ub=np.inf if self.virtual_constraints else 0.0,
+            ),
         )
 
     # -------------------------------------------------------------------------------------- node function
@@ -232,8 +244,10 @@ class GaitTranscription:
                 free = np.flatnonzero(~held)
                 ys = [self.y_fn(dv.Q[:, k], p_ref_last) for k in range(n)]
                 for k in range(n):
-                    nlp.constrain("outputs", f"{label}[{k}]", ys[k][free] - dv.ALPHA[free, :] @ ca.DM(basis[k]))
                     self._output_bounds(label, k, ys[k])
+            if self.n_out and self.virtual_constraints:
+                for k in range(n):
+                    nlp.constrain("outputs", f"{label}[{k}]", ys[k][free] - dv.ALPHA[free, :] @ ca.DM(basis[k]))
                 for i in np.flatnonzero(held):
                     nlp.constrain("held_outputs", f"{label}[{cfg.outputs[i].name}]", dv.ALPHA[i, :].T - ys[0][i])
                 ydot = self.ydot_fn(dv.Q[:, 0], dv.V[:, 0], p_ref_last)
@@ -248,6 +262,13 @@ class GaitTranscription:
             # this row the optimizer may shrink the quaternion until the base rotation means nothing
             quat = self.domains[0].Q[3:7, 0]
             nlp.constrain("quaternion_norm", f"{self.domains[0].prefix()}[0]", ca.dot(quat, quat) - 1.0)
+        if not any(t.guard is not None and t.guard.kind is GuardKind.TOUCHDOWN for t in self.system.transitions):
+            # nothing lands, so nothing else says where the ground is (e.g. standing): put the contacts held at the
+            # start on it, flat
+            kin0 = robot.symbolic.kinematics(self.domains[0].Q[:, 0])
+            for c in self.domains[0].domain.contacts:
+                residual = self.contact_models[c].touchdown_residual(robot.symbolic, kin0)
+                nlp.constrain(f"on_ground[{c}]", f"{self.domains[0].prefix()}[0]", residual)
         # translation gauge: the stance contact starts at x = 0
         ci = self._contact_index(stance)
         nlp.constrain("gauge", "x0", self.node_outputs[0][0]["positions"][3 * ci])
@@ -317,6 +338,8 @@ class GaitTranscription:
                     terms.append(ca.sumsqr(dv.A[v_idx, k]))
                 elif name == "contact_force":
                     terms.append(sum((ca.sumsqr(dv.LAM[c][:, k]) for c in d.contacts), ca.SX(0)))
+                elif name == "posture":  # distance of the joints from guess.pose: makes a static optimum unique
+                    terms.append(ca.sumsqr(dv.Q[self._joint_q, k] - ca.DM(self._posture)))
                 elif name == "acceleration_smoothness":
                     # trapezoidal collocation fixes a_k + a_{k+1} only, so an alternating a (and, in stance, an
                     # alternating contact force) would cost nothing: penalize consecutive differences

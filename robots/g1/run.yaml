@@ -9,6 +9,7 @@ domains:
   - name: single_support
     contacts: [left_foot]
     intervals: 16
+    integrator: semi_implicit_euler
     duration: [0.12, 0.40]
     exit: {guard: liftoff, contact: left_foot, reset: identity}
   - name: flight
@@ -46,6 +47,8 @@ outputs:
     - {name: right_shoulder_roll, kind: joint, joint: right_shoulder_roll_joint}
     - {name: right_shoulder_yaw, kind: joint, joint: right_shoulder_yaw_joint}
     - {name: right_elbow, kind: joint, joint: right_elbow_joint}
+# the first (fastest) gait is started from a solve without virtual constraints, with curves fitted to it
+cold_start: relaxed
 friction: pyramid
 clearance: {contact: right_foot, min_height: 0.06}
 # keep it looking like running: an upright pelvis, feet that do not cross
@@ -54,7 +57,7 @@ output_bounds:
   pelvis_pitch: [-0.3491, 0.3491]  # ±20°
   pelvis_yaw: [-0.2618, 0.2618]    # ±15°
 lateral_spacing: {contact: right_foot, min: 0.12, side: left}
-costs: {torque: 1.0, acceleration_smoothness: 1.0e-4}
+costs: {torque: 1.0}
 speeds: [3.0, 2.9, 2.8, 2.7, 2.6, 2.5, 2.4, 2.3, 2.2, 2.1, 2.0, 1.9, 1.8, 1.7, 1.6, 1.5, 1.4, 1.3, 1.2, 1.1]
 guess:
   pose: {left_hip_pitch_joint: -0.6, left_knee_joint: 0.6, left_ankle_pitch_joint: -0.2,

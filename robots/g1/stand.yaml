@@ -45,7 +45,7 @@ output_bounds:
   pelvis_roll: [-0.05, 0.05]
   pelvis_pitch: [-0.1, 0.1]
   pelvis_yaw: [-0.05, 0.05]
-costs: {torque: 1.0, joint_velocity: 10.0}
+costs: {torque: 1.0, joint_velocity: 10.0, posture: 10.0}
 speeds: [0.0]
 guess:
   pose: {left_hip_pitch_joint: -0.312, left_knee_joint: 0.669, left_ankle_pitch_joint: -0.363,
