@@ -84,3 +84,16 @@ def test_valid_problems_load(rabbit):
         config = load_problem(ROOT / "robots" / "rabbit" / name)
         check_against_robot(config, load_robot(config.robot_file))
         assert config.bezier_degree == 5 and len(config.outputs) == 4
+
+
+def test_g1_problem_files_load_with_the_papers_outputs(g1):
+    run = load_problem(ROOT / "robots" / "g1" / "run.yaml")
+    check_against_robot(run, g1)
+    assert len(run.outputs) == 27 and run.bezier_degree == 5
+    assert [d.name for d in run.system.domains] == ["single_support", "flight"]
+    assert list(run.speeds) == sorted(run.speeds, reverse=True)  # fastest first, as in the paper
+    assert run.standing_file is not None
+    stand = load_problem(run.standing_file)
+    check_against_robot(stand, g1)
+    assert [o.name for o in stand.outputs] == [o.name for o in run.outputs]
+    assert stand.system.domains[0].contacts == ("left_foot", "right_foot") and not stand.system.mirror
