@@ -191,7 +191,8 @@ def relaxed_guess(tr: GaitTranscription, speed: float, ipopt: dict | None = None
     from hybridopt.solve.nlp import NLPSolver
 
     relaxed = GaitTranscription(tr.robot, tr.config, virtual_constraints=False)
-    solver = NLPSolver(relaxed.nlp, ipopt)
+    # the relaxed solution is only a start: a bounded effort, and an unconverged but feasible result still helps
+    solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), "max_iter": 400})
     result = solver.solve(initial_guess(relaxed, speed), np.array([speed]), raise_on_failure=False)
     if log:
         print(

@@ -67,8 +67,9 @@ class GaitTranscription:
 
     def __init__(self, robot: Robot, config: ProblemConfig, virtual_constraints: bool = True):
         """``virtual_constraints=False`` builds the same NLP (same variables, so solutions transfer) without the
-        Bézier equalities, the curve coefficients fixed at 0: a much easier problem whose solution, with curves
-        fitted to it, is a good start for the full one (see :func:`hybridopt.solve.initial_guess.relaxed_guess`)."""
+        Bézier equalities (the curve coefficients fixed at 0) and without the shaping constraints on the outputs
+        (output bounds, lateral spacing): a much easier problem — a dynamically feasible periodic motion — whose
+        solution, with curves fitted to it, starts the full one (see ``initial_guess.relaxed_guess``)."""
         self.robot = robot
         self.config = config
         self.virtual_constraints = virtual_constraints
@@ -244,7 +245,8 @@ class GaitTranscription:
                 free = np.flatnonzero(~held)
                 ys = [self.y_fn(dv.Q[:, k], p_ref_last) for k in range(n)]
                 for k in range(n):
-                    self._output_bounds(label, k, ys[k])
+                    if self.virtual_constraints:
+                        self._output_bounds(label, k, ys[k])
             if self.n_out and self.virtual_constraints:
                 for k in range(n):
                     nlp.constrain("outputs", f"{label}[{k}]", ys[k][free] - dv.ALPHA[free, :] @ ca.DM(basis[k]))
@@ -252,7 +254,8 @@ class GaitTranscription:
                     nlp.constrain("held_outputs", f"{label}[{cfg.outputs[i].name}]", dv.ALPHA[i, :].T - ys[0][i])
                 ydot = self.ydot_fn(dv.Q[:, 0], dv.V[:, 0], p_ref_last)
                 nlp.constrain("output_rates", f"{label}[0]", ydot[free] * dv.T - dv.ALPHA[free, :] @ ca.DM(dbasis[0]))
-            self._lateral_spacing(label, outs, p_ref_last, d)
+            if self.virtual_constraints:
+                self._lateral_spacing(label, outs, p_ref_last, d)
 
             self._costs(dv)
 

@@ -57,7 +57,7 @@ output_bounds:
   pelvis_pitch: [-0.3491, 0.3491]  # ±20°
   pelvis_yaw: [-0.2618, 0.2618]    # ±15°
 lateral_spacing: {contact: right_foot, min: 0.12, side: left}
-costs: {torque: 1.0}
+costs: {torque: 1.0, posture: 10.0, joint_velocity: 0.1}   # posture and rates regularize the wrists and other near-free joints
 speeds: [3.0, 2.9, 2.8, 2.7, 2.6, 2.5, 2.4, 2.3, 2.2, 2.1, 2.0, 1.9, 1.8, 1.7, 1.6, 1.5, 1.4, 1.3, 1.2, 1.1]
 guess:
   pose: {left_hip_pitch_joint: -0.6, left_knee_joint: 0.6, left_ankle_pitch_joint: -0.2,
