@@ -67,9 +67,9 @@ class GaitTranscription:
 
     def __init__(self, robot: Robot, config: ProblemConfig, virtual_constraints: bool = True):
         """``virtual_constraints=False`` builds the same NLP (same variables, so solutions transfer) without the
-        Bézier equalities (the curve coefficients fixed at 0) and without the shaping constraints on the outputs
-        (output bounds, lateral spacing): a much easier problem — a dynamically feasible periodic motion — whose
-        solution, with curves fitted to it, starts the full one (see ``initial_guess.relaxed_guess``)."""
+        Bézier equalities (the curve coefficients fixed at 0; output bounds and lateral spacing stay): a much
+        easier problem — a dynamically feasible periodic motion of the right shape — whose solution, with curves
+        fitted to it, starts the full one (see ``initial_guess.relaxed_guess``)."""
         self.robot = robot
         self.config = config
         self.virtual_constraints = virtual_constraints
@@ -245,8 +245,7 @@ class GaitTranscription:
                 free = np.flatnonzero(~held)
                 ys = [self.y_fn(dv.Q[:, k], p_ref_last) for k in range(n)]
                 for k in range(n):
-                    if self.virtual_constraints:
-                        self._output_bounds(label, k, ys[k])
+                    self._output_bounds(label, k, ys[k])
             if self.n_out and self.virtual_constraints:
                 for k in range(n):
                     nlp.constrain("outputs", f"{label}[{k}]", ys[k][free] - dv.ALPHA[free, :] @ ca.DM(basis[k]))
@@ -254,8 +253,7 @@ class GaitTranscription:
                     nlp.constrain("held_outputs", f"{label}[{cfg.outputs[i].name}]", dv.ALPHA[i, :].T - ys[0][i])
                 ydot = self.ydot_fn(dv.Q[:, 0], dv.V[:, 0], p_ref_last)
                 nlp.constrain("output_rates", f"{label}[0]", ydot[free] * dv.T - dv.ALPHA[free, :] @ ca.DM(dbasis[0]))
-            if self.virtual_constraints:
-                self._lateral_spacing(label, outs, p_ref_last, d)
+            self._lateral_spacing(label, outs, p_ref_last, d)
 
             self._costs(dv)
 
@@ -375,7 +373,13 @@ class GaitTranscription:
                     v_next = _mirror(robot.mirror.v_perm, robot.mirror.v_sign, v_next)
                 shift = np.zeros(robot.nq)
                 shift[self.base_x_index] = 1.0
-                nlp.constrain("periodicity", "q", nxt.Q[:, 0] - (q_target - self.step_length * ca.DM(shift)))
+                q_target = q_target - self.step_length * ca.DM(shift)
+                if robot.free_flyer:
+                    # on the Lie group (nv rows): four quaternion rows would repeat the norm that integration
+                    # preserves and the quaternion_norm row fixes — a rank-deficient Jacobian IPOPT crawls on
+                    nlp.constrain("periodicity", "q", robot.symbolic.difference(q_target, nxt.Q[:, 0]))
+                else:
+                    nlp.constrain("periodicity", "q", nxt.Q[:, 0] - q_target)
                 nlp.constrain("periodicity", "v", nxt.V[:, 0] - v_next)
             else:
                 nlp.constrain("continuity", f"{label}.q", nxt.Q[:, 0] - q_end)

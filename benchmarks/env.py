@@ -1,0 +1,147 @@
+"""Policy steps per second of the G1 running environment against raw MuJoCo stepping, measured in the same run.
+
+For 1, 16 and 64 environments: `env.step` (physics + state read + reference, outputs, CLF rewards,
+observations, resets) beside stepping the very same MjModel/MjData objects on the same thread pool with nothing
+but `mj_step` (decimation 4, 200 Hz). Blocks alternate between the two; the raw block replays, step by step, the
+states the env block went through (mj_setState, untimed), so both simulate the same contacts under the same
+machine load. The median block is reported. Overhead = env time / raw time - 1 (target ≤ 25%); "read" is the
+backend's share beyond mj_step (state copies), "torch" the rest (reference, outputs, rewards, observations,
+resets). Two regimes: episodes never end (steady state), and falls end them (zero actions: the robots fall
+within a second, so the env pays for resets, randomization draws and reset-state evaluation every step).
+
+    python benchmarks/env.py [--envs 1 16 64] [--steps 50] [--blocks 5] [--library PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import torch
+
+from rl_consumer.config import DEFAULT_LIBRARY, EnvConfig
+from rl_consumer.env import G1RunEnv
+from rl_consumer.synthetic import cached_synthetic_library
+from rl_consumer.task import load_task
+
+
+def raw_step(env: G1RunEnv) -> None:
+    """What the env's physics costs with no environment around it: mj_step only, same objects, same pool."""
+    backend = env.backend
+    decimation = backend.decimation
+
+    def work(chunk) -> None:
+        for i in chunk:
+            m, d = backend.models[i], backend.datas[i]
+            for _ in range(decimation):
+                mujoco.mj_step(m, d)
+
+    if backend._pool is None:  # the benchmark reuses the backend's own threads
+        work(backend._chunks[0])
+    else:
+        list(backend._pool.map(work, backend._chunks))
+
+
+_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+def snapshot(env: G1RunEnv) -> list:
+    out = []
+    for m, d in zip(env.backend.models, env.backend.datas, strict=True):
+        state = np.empty(mujoco.mj_stateSize(m, _SPEC))
+        mujoco.mj_getState(m, d, state, _SPEC)
+        out.append(state)
+    return out
+
+
+def restore(env: G1RunEnv, states: list, forward: bool) -> None:
+    for m, d, state in zip(env.backend.models, env.backend.datas, states, strict=True):
+        mujoco.mj_setState(m, d, state, _SPEC)
+        if forward:  # the env's next mj_step2 needs the step-1 quantities of this state
+            mujoco.mj_forward(m, d)
+
+
+def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> dict[str, float]:
+    cfg = EnvConfig(num_envs=n)
+    cfg.sim.num_threads = threads
+    if not falls:  # steady state: no episode ends, so no resets (a fallen robot keeps being simulated)
+        cfg.terminations.illegal_contact, cfg.terminations.min_base_height = False, -1e9
+    env = G1RunEnv(cfg, task=task)
+    actions = torch.zeros(n, env.num_actions)
+    env_times, raw_times, physics_times = [], [], []
+    step_backend = env.backend.step
+    spent = [0.0]
+
+    def timed_backend_step(ctrl) -> None:
+        t0 = time.perf_counter()
+        step_backend(ctrl)
+        spent[0] += time.perf_counter() - t0
+
+    env.backend.step = timed_backend_step  # type: ignore[method-assign]
+    try:
+        for _ in range(3):
+            env.step(actions)  # warm up
+        for _ in range(blocks):
+            spent[0] = t_env = t_raw = 0.0
+            replay = []
+            for _ in range(steps):
+                replay.append(snapshot(env))
+                t0 = time.perf_counter()
+                env.step(actions)
+                t_env += time.perf_counter() - t0
+            env_times.append(t_env)
+            physics_times.append(spent[0])
+            after = snapshot(env)
+            for states in replay:
+                restore(env, states, forward=False)
+                t0 = time.perf_counter()
+                raw_step(env)
+                t_raw += time.perf_counter() - t0
+            raw_times.append(t_raw)
+            restore(env, after, forward=True)
+    finally:
+        env.close()
+    t_env, t_raw = statistics.median(env_times), statistics.median(raw_times)
+    t_backend = statistics.median(physics_times)
+    return {
+        "raw": n * steps / t_raw,
+        "env": n * steps / t_env,
+        "overhead": t_env / t_raw - 1.0,
+        "read": (t_backend - t_raw) / t_raw,  # kinematics refresh + copying the state out, inside the pool
+        "torch": (t_env - t_backend) / t_raw,  # reference, outputs, rewards, observations, resets
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64])
+    p.add_argument("--steps", type=int, default=50)
+    p.add_argument("--blocks", type=int, default=5)
+    p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per core)")
+    p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    library = Path(a.library) if a.library else DEFAULT_LIBRARY
+    if not library.is_file():
+        library = cached_synthetic_library(Path(tempfile.gettempdir()))
+    task = load_task(library)
+    print(f"G1 running env, 200 Hz physics, decimation 4, zero actions, library {library.name}")
+    print(f"{'envs':>5} {'episodes':>9} {'raw MuJoCo':>12} {'env':>12} {'overhead':>9} {'= read':>8} {'+ torch':>8}")
+    print(f"{'':>5} {'':>9} {'steps/s':>12} {'steps/s':>12}")
+    for falls in (False, True):
+        for n in a.envs:
+            r = bench(task, n, a.steps, a.blocks, a.threads, falls)
+            print(
+                f"{n:5d} {'end+reset' if falls else 'no ends':>9} {r['raw']:12.0f} {r['env']:12.0f} "
+                f"{100 * r['overhead']:8.1f}% {100 * r['read']:7.1f}% {100 * r['torch']:7.1f}%",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""Train on this machine's CPUs for a fixed wall-clock budget and plot the learning curves (not run in CI).
+
+Runs rl_consumer's PPO training (the paper's settings) until the budget is spent, saves the last checkpoint,
+then reads the run's tensorboard log and writes one PNG: total reward, episode length, every reward term, mean
+V and the forward-velocity error per iteration. Prints throughput and first/last values of each curve.
+
+    python benchmarks/train_cpu.py [--minutes 10] [--num-envs 64] [--library PATH] [--out DIR] [--no-clf-decay]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import torch
+from rsl_rl.runners import OnPolicyRunner
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from rl_consumer.config import DEFAULT_LIBRARY, REPO_ROOT, TrainConfig, to_dict
+from rl_consumer.env import G1RunEnv
+from rl_consumer.synthetic import cached_synthetic_library
+
+
+class BudgetSpentError(Exception):
+    """Raised after the iteration that used up the wall-clock budget, to leave rsl-rl's learn loop."""
+
+
+def train_for(cfg: TrainConfig, seconds: float, log_dir: Path) -> tuple[int, float]:
+    """Train until `seconds` have passed (checked after each iteration); returns (iterations, seconds)."""
+    import json
+
+    torch.set_num_threads(1)
+    torch.manual_seed(cfg.env.seed)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    (log_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
+    env = G1RunEnv(cfg.env)
+    runner = OnPolicyRunner(env, cfg.rsl_rl(), log_dir=str(log_dir), device="cpu")
+    start = time.perf_counter()
+    log = runner.logger.log
+
+    def log_and_check(*args, **kwargs) -> None:
+        log(*args, **kwargs)
+        if time.perf_counter() - start > seconds:
+            raise BudgetSpentError
+
+    runner.logger.log = log_and_check  # type: ignore[method-assign]
+    try:
+        runner.learn(num_learning_iterations=10**9, init_at_random_ep_len=True)
+    except BudgetSpentError:
+        pass
+    finally:
+        elapsed = time.perf_counter() - start
+        runner.save(str(log_dir / f"model_{runner.current_learning_iteration}.pt"))
+        if runner.logger.writer is not None:
+            runner.logger.writer.flush()
+            runner.logger.writer.close()
+        env.close()
+    return runner.current_learning_iteration + 1, elapsed
+
+
+def curves(log_dir: Path) -> dict[str, tuple[list[int], list[float]]]:
+    acc = EventAccumulator(str(log_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    out = {}
+    for tag in acc.Tags()["scalars"]:
+        events = acc.Scalars(tag)
+        out[tag] = ([e.step for e in events], [e.value for e in events])
+    return out
+
+
+def plot(data: dict[str, tuple[list[int], list[float]]], path: Path, title: str) -> list[str]:
+    wanted = ["Train/mean_reward", "Train/mean_episode_length"]
+    wanted += sorted(t for t in data if t.startswith("Reward/"))
+    wanted += [t for t in ("Metrics/V", "Metrics/vx_error", "Termination/fall", "Policy/mean_std") if t in data]
+    tags = [t for t in wanted if t in data]
+    cols = 4
+    rows = math.ceil(len(tags) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.6 * rows), squeeze=False)
+    for ax, tag in zip(axes.flat, tags, strict=False):
+        steps, values = data[tag]
+        ax.plot(steps, values, lw=1.2)
+        ax.set_title(tag, fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(tags) :]:
+        ax.axis("off")
+    fig.suptitle(title, fontsize=10)
+    fig.supxlabel("iteration", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return tags
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
+    p.add_argument("--out", default=str(REPO_ROOT / "benchmarks" / "out" / "train_cpu"))
+    p.add_argument("--no-clf-decay", action="store_true")
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args()
+    library = Path(a.library) if a.library else DEFAULT_LIBRARY
+    if not library.is_file():
+        library = cached_synthetic_library(Path(tempfile.gettempdir()))
+    cfg = TrainConfig()
+    cfg.env.library, cfg.env.num_envs, cfg.env.seed = str(library), a.num_envs, a.seed
+    cfg.env.rewards.clf_decay = not a.no_clf_decay
+    cfg.save_interval = 50
+    cfg.run_name = "tracking_only" if a.no_clf_decay else "clf"
+    out = Path(a.out)
+    log_dir = out / f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{cfg.run_name}"
+    iterations, seconds = train_for(cfg, 60 * a.minutes, log_dir)
+    data = curves(log_dir)
+    steps = iterations * cfg.num_steps_per_env * cfg.env.num_envs
+    title = (
+        f"{library.name}, {cfg.env.num_envs} envs, {iterations} iterations, {steps} steps in {seconds / 60:.1f} min "
+        f"({steps / seconds:.0f} steps/s), {cfg.run_name}"
+    )
+    png = log_dir / "learning_curves.png"
+    tags = plot(data, png, title)
+    print(title)
+    print(f"{'curve':<32} {'first':>10} {'last':>10}")
+    for tag in tags:
+        values = data[tag][1]
+        print(f"{tag:<32} {values[0]:10.4f} {values[-1]:10.4f}")
+    print(f"learning curves: {png}")
+    print(f"checkpoint: {log_dir} (play it: python rl_consumer/play.py {log_dir})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+"""Velocity commands: sampling, resampling during episodes, and the straight-running PD layer.
+
+Running environments get v_x ∈ [1.1, 3.0] m/s (the library's range picks the reference gait), some of them an
+isolated lateral velocity or yaw rate; 2% stand still. A share of the environments has the paper's layered
+controller in the loop instead: PD loops on the lateral offset from a straight line and on the heading error
+produce v_y and ω_z, saturated to the training ranges, so the policy sees the commands it will see when
+deployed with that controller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from rl_consumer.config import CommandConfig, StraightRunningConfig
+from rl_consumer.spatial import wrap_angle
+
+
+def straight_running(
+    cfg: StraightRunningConfig,
+    commands: CommandConfig,
+    lateral_error: torch.Tensor,
+    lateral_rate: torch.Tensor,
+    yaw_error: torch.Tensor,
+    yaw_rate: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(v_y, ω_z) that drive the lateral offset and the heading error to zero, saturated to the command
+    ranges. Errors are measured minus desired (lateral in the line's frame, yaw wrapped)."""
+    vy = -cfg.kp_lateral * lateral_error - cfg.kd_lateral * lateral_rate
+    wz = -cfg.kp_yaw * wrap_angle(yaw_error) - cfg.kd_yaw * yaw_rate
+    return vy.clamp(*commands.vy_range), wz.clamp(*commands.wz_range)
+
+
+@dataclass
+class Commands:
+    """Per-env command state."""
+
+    vx: torch.Tensor
+    vy: torch.Tensor
+    wz: torch.Tensor
+    standing: torch.Tensor  # bool
+    straight: torch.Tensor  # bool: v_y, ω_z come from the PD layer
+    time_left: torch.Tensor  # s until the next resampling
+    line_y: torch.Tensor  # the straight line (world y) and heading the PD layer holds
+    line_yaw: torch.Tensor
+
+    @staticmethod
+    def zeros(n: int, dtype: torch.dtype = torch.float64) -> Commands:
+        z = torch.zeros(n, dtype=dtype)
+        f = torch.zeros(n, dtype=torch.bool)
+        return Commands(z.clone(), z.clone(), z.clone(), f.clone(), f.clone(), z.clone(), z.clone(), z.clone())
+
+    def as_tensor(self) -> torch.Tensor:
+        return torch.stack((self.vx, self.vy, self.wz), dim=1)
+
+
+def _uniform(lo: float, hi: float, n: int, gen: torch.Generator, dtype: torch.dtype) -> torch.Tensor:
+    return lo + (hi - lo) * torch.rand(n, generator=gen, dtype=dtype)
+
+
+def resample(cmd: Commands, cfg: CommandConfig, ids: torch.Tensor, gen: torch.Generator, new_episode: bool) -> None:
+    """Draw new commands for envs `ids`; a new episode also redraws whether the PD layer is in the loop."""
+    n = len(ids)
+    if n == 0:
+        return
+    dt = cmd.vx.dtype
+    cmd.vx[ids] = _uniform(*cfg.vx_range, n, gen, dt)
+    lateral = torch.rand(n, generator=gen) < cfg.lateral_probability
+    yaw = torch.rand(n, generator=gen) < cfg.yaw_probability
+    cmd.vy[ids] = torch.where(lateral, _uniform(*cfg.vy_range, n, gen, dt), torch.zeros(n, dtype=dt))
+    cmd.wz[ids] = torch.where(yaw, _uniform(*cfg.wz_range, n, gen, dt), torch.zeros(n, dtype=dt))
+    standing = torch.rand(n, generator=gen) < cfg.standing_fraction
+    cmd.standing[ids] = standing
+    if new_episode:
+        cmd.straight[ids] = torch.rand(n, generator=gen) < cfg.straight_running_fraction
+    for field in (cmd.vx, cmd.vy, cmd.wz):
+        field[ids] = torch.where(standing, torch.zeros(n, dtype=dt), field[ids])
+    if cfg.fixed_vx:
+        fixed = torch.tensor(cfg.fixed_vx, dtype=dt)
+        cmd.vx[ids] = fixed[ids % len(fixed)]
+        cmd.standing[ids] = False
+        cmd.vy[ids], cmd.wz[ids] = 0.0, 0.0  # the PD layer, where it is on, still steers
+    cmd.time_left[ids] = _uniform(*cfg.resample_interval_s, n, gen, dt)

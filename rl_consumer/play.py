@@ -1,0 +1,132 @@
+"""Evaluate a trained policy in MuJoCo, record a video, export it to ONNX.
+
+    python rl_consumer/play.py RUN_DIR_OR_CHECKPOINT [--speeds 1.5 2.0 2.5 3.0] [--duration 20]
+        [--straight] [--push 0.75] [--video run.gif] [--export DIR]
+
+Prints one row per commanded speed (tracking error, survival, flight fraction, output RMS, mean V; lateral drift
+and yaw error with the straight-running layer), optionally again under velocity pushes; ``--export`` writes
+policy.onnx + policy.json and checks ONNX against torch.
+"""
+
+from __future__ import annotations
+
+import os
+
+if "DISPLAY" not in os.environ:  # headless: offscreen rendering through OSMesa (read when mujoco is imported)
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from rsl_rl.runners import OnPolicyRunner
+
+from rl_consumer.config import TrainConfig, from_dict
+from rl_consumer.env import G1RunEnv
+from rl_consumer.evaluate import SpeedResult, eval_config, evaluate, format_results
+from rl_consumer.export import export_onnx, onnx_torch_difference
+from rl_consumer.train import latest_checkpoint
+
+
+@dataclass
+class PlayReport:
+    checkpoint: Path
+    results: list[SpeedResult]
+    push_results: list[SpeedResult] | None = None
+    onnx: Path | None = None
+    onnx_max_error: float | None = None
+    video: Path | None = None
+
+
+def load_train_config(checkpoint: Path) -> TrainConfig:
+    config = checkpoint.parent / "config.json"
+    if not config.is_file():
+        raise FileNotFoundError(f"{config} missing: play.py needs the config.json train.py writes beside checkpoints")
+    return from_dict(TrainConfig, json.loads(config.read_text()))
+
+
+def load_policy(env: G1RunEnv, cfg: TrainConfig, checkpoint: Path) -> torch.nn.Module:
+    runner = OnPolicyRunner(env, cfg.rsl_rl(), log_dir=None, device="cpu")
+    runner.load(str(checkpoint), map_location="cpu")
+    return runner.get_inference_policy(device="cpu")
+
+
+def play(
+    path: str | Path,
+    speeds: list[float] | None = None,
+    duration_s: float = 20.0,
+    envs_per_speed: int = 2,
+    straight: bool = False,
+    push: float = 0.0,
+    from_standing: bool = False,
+    video: str | Path | None = None,
+    export_dir: str | Path | None = None,
+    library: str | None = None,
+) -> PlayReport:
+    torch.set_num_threads(1)
+    checkpoint = latest_checkpoint(path)
+    cfg = load_train_config(checkpoint)
+    if library:
+        cfg.env.library = library
+    speeds = speeds or [1.5, 2.0, 2.5, 3.0]
+    env_cfg = eval_config(cfg.env, speeds, envs_per_speed, duration_s, straight, 0.0, from_standing)
+    env = G1RunEnv(env_cfg)
+    report = PlayReport(checkpoint=checkpoint, results=[])
+    try:
+        policy = load_policy(env, cfg, checkpoint)
+        recorder = None
+        if video:
+            from rl_consumer.video import VideoRecorder
+
+            recorder = VideoRecorder(env)
+        try:
+            report.results = evaluate(env, policy, speeds, duration_s, on_step=recorder)
+            if recorder is not None:
+                report.video = recorder.save(video, fps=1.0 / (env.dt * recorder.every))  # type: ignore[arg-type]
+        finally:
+            if recorder is not None:
+                recorder.close()
+        if export_dir:
+            report.onnx, _ = export_onnx(policy, env, export_dir)
+            report.onnx_max_error = onnx_torch_difference(report.onnx, policy, env.get_observations()["policy"])
+    finally:
+        env.close()
+    if push > 0:
+        push_env = G1RunEnv(eval_config(cfg.env, speeds, envs_per_speed, duration_s, straight, push, from_standing))
+        try:
+            report.push_results = evaluate(push_env, load_policy(push_env, cfg, checkpoint), speeds, duration_s)
+        finally:
+            push_env.close()
+    return report
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("path", help="run directory (latest model_*.pt) or checkpoint file")
+    p.add_argument("--speeds", type=float, nargs="+", default=None)
+    p.add_argument("--duration", type=float, default=20.0, help="seconds per evaluation episode")
+    p.add_argument("--envs-per-speed", type=int, default=2)
+    p.add_argument("--straight", action="store_true", help="straight-running PD layer in the loop")
+    p.add_argument("--push", type=float, default=0.0, help="also evaluate under ±PUSH m/s velocity impulses")
+    p.add_argument("--from-standing", action="store_true", help="start from the default pose, not the gait")
+    p.add_argument("--video", default=None, help="write an animated GIF of environment 0")
+    p.add_argument("--export", default=None, help="directory for policy.onnx and policy.json")
+    p.add_argument("--library", default=None, help="override the library recorded in config.json")
+    a = p.parse_args(argv)
+    report = play(
+        a.path, a.speeds, a.duration, a.envs_per_speed, a.straight, a.push, a.from_standing, a.video, a.export,
+        a.library,
+    )  # fmt: skip
+    print(format_results(report.results, f"{report.checkpoint} ({'straight running' if a.straight else 'open loop'})"))
+    if report.push_results:
+        print(format_results(report.push_results, f"under ±{a.push} m/s pushes every 2-4 s"))
+    if report.video:
+        print(f"video: {report.video}")
+    if report.onnx:
+        print(f"exported {report.onnx} (+ .json); max |ONNX - torch| = {report.onnx_max_error:.2e}")
+
+
+if __name__ == "__main__":
+    main()

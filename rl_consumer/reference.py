@@ -1,0 +1,193 @@
+"""The gait library evaluated in torch, batched over environments: desired outputs and rates per env.
+
+Each environment runs a gait clock ``phase`` ∈ [0, 1) over one full gait (two steps, the period of the phase
+observation). The first half is the stored left-stance step, the second its mirror image (right stance). Within
+a step, time t = step_phase · step_duration picks the domain (single support / flight) and the domain phase
+s exactly as ``hybridopt.gaitlib.Gait.desired`` does; the test suite holds the two equal.
+
+Lateral and yaw commands bend the references the way the paper describes (stance/swing foot placement and
+orientation, COM), in the stance frame: over a step of duration T at elapsed time τ the COM and pelvis
+translate by v_y τ and turn by ω_z τ, the swing foot moves from -v_y T to +v_y T and turns from -ω_z T to
++ω_z T (the previous step's displacement, in the new stance frame, to the next one), the stance foot stays.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+
+from hybridopt.gaitlib import GaitLibrary
+from rl_consumer.outputs import OutputLayout
+
+
+@dataclass
+class Reference:
+    """Desired outputs of every environment at one instant."""
+
+    y: torch.Tensor  # [N, n_out]
+    ydot: torch.Tensor  # [N, n_out] time derivatives
+    right: torch.Tensor  # [N] bool: right-stance step (mirrored)
+    in_flight: torch.Tensor  # [N] bool: the reference is in a domain without contacts
+    step_time: torch.Tensor  # [N] s since the step started
+    step_duration: torch.Tensor  # [N] s
+
+    def rows(self, ids: torch.Tensor) -> Reference:
+        return Reference(**{f.name: getattr(self, f.name)[ids] for f in fields(self)})
+
+    def assign(self, ids: torch.Tensor, other: Reference) -> None:
+        """Overwrite rows `ids` with `other` (aligned with ids)."""
+        for f in fields(self):
+            getattr(self, f.name)[ids] = getattr(other, f.name)
+
+
+@dataclass
+class GaitSelection:
+    """Which stored gait(s) each env follows: y = (1 - w) gait[lo] + w gait[hi] (nearest: lo = hi, w = 0)."""
+
+    lo: torch.Tensor  # [N] long
+    hi: torch.Tensor
+    w: torch.Tensor  # [N]
+    durations: torch.Tensor  # [N, n_domains] s
+    step_duration: torch.Tensor  # [N] s
+
+    def rows(self, ids: torch.Tensor) -> GaitSelection:
+        return GaitSelection(**{f.name: getattr(self, f.name)[ids] for f in fields(self)})
+
+
+class TorchGaitLibrary:
+    """Bézier coefficients and domain durations of all gaits as tensors, plus the standing pose."""
+
+    def __init__(
+        self,
+        library: GaitLibrary,
+        flight_domains: list[bool],
+        layout: OutputLayout,
+        standing_outputs: np.ndarray,
+        interpolate: bool = False,
+        dtype: torch.dtype = torch.float64,
+    ) -> None:
+        gaits = [library.gait(n) for n in library.names]
+        shapes = {np.shape(g.bezier) for g in gaits}
+        if len(shapes) != 1:
+            raise ValueError(f"gaits have different Bézier shapes {shapes}: cannot batch them")
+        self.dtype = dtype
+        self.interpolate = interpolate and len(gaits) > 1
+        self.speeds = torch.tensor(library.speeds, dtype=dtype)
+        self.bezier = torch.tensor(np.stack([g.bezier for g in gaits]), dtype=dtype)  # [G, nd, n, M+1]
+        self.durations = torch.tensor(np.stack([g.domain_durations for g in gaits]), dtype=dtype)  # [G, nd]
+        self.flight = torch.tensor(flight_domains, dtype=torch.bool)
+        self.sign = layout.mirror_sign.to(dtype)
+        self.layout = layout
+        degree = self.bezier.shape[-1] - 1
+        self._powers = torch.arange(degree + 1, dtype=dtype)
+        # Bernstein → monomial: B_k(s) = Σ_j C(M,k) C(M-k,j-k) (-1)^(j-k) s^j, so y(s) = Σ_j a_j s^j with a = c @ T
+        T = np.zeros((degree + 1, degree + 1))
+        for k in range(degree + 1):
+            for j in range(k, degree + 1):
+                T[k, j] = math.comb(degree, k) * math.comb(degree - k, j - k) * (-1) ** (j - k)
+        monomial = self.bezier @ torch.tensor(T, dtype=dtype)  # [G, nd, n, M+1]
+        self.monomial = monomial
+        self.monomial_d = monomial[..., 1:] * self._powers[1:]  # d/ds
+        standing = library.standing
+        if standing is not None:  # a stored standing pose: its (first domain's) curve at s = 0
+            self.standing_y = torch.tensor(np.asarray(standing.bezier)[0, :, 0], dtype=dtype)
+        else:  # the outputs of the default pose
+            self.standing_y = torch.tensor(standing_outputs, dtype=dtype)
+
+    # ---------------------------------------------------------------------------------- gait selection
+    def select(self, speed: torch.Tensor) -> GaitSelection:
+        """Nearest gait per env (ties to the slower, as GaitLibrary.nearest) or the two neighbours to
+        interpolate (speeds clamped to the library's range)."""
+        v = speed.to(self.dtype)
+        if not self.interpolate:
+            i = torch.argmin(torch.abs(self.speeds[None, :] - v[:, None]), dim=1)
+            durations = self.durations[i]
+            return GaitSelection(i, i, torch.zeros_like(v), durations, durations.sum(1))
+        v = v.clamp(self.speeds[0], self.speeds[-1])
+        i = (torch.searchsorted(self.speeds, v, right=True) - 1).clamp(0, len(self.speeds) - 2)
+        w = (v - self.speeds[i]) / (self.speeds[i + 1] - self.speeds[i])
+        durations = torch.lerp(self.durations[i], self.durations[i + 1], w[:, None])
+        return GaitSelection(i, i + 1, w, durations, durations.sum(1))
+
+    # ---------------------------------------------------------------------------------- evaluation
+    def step_desired(
+        self, speed: torch.Tensor | GaitSelection, step_phase: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Desired y, ẏ [N, n_out] of the stored (left-stance) step and the domain index [N], at step phases in
+        [0, 1] (wrapped like Gait.domain_phase); equals ``GaitLibrary.nearest/interpolate(v).desired(phase)``."""
+        sel = speed if isinstance(speed, GaitSelection) else self.select(speed)
+        p = step_phase.to(self.dtype)
+        p = torch.where((p < 0) | (p > 1), torch.remainder(p, 1.0), p)
+        ends = torch.cumsum(sel.durations, dim=1)
+        t = p * sel.step_duration
+        dom = torch.searchsorted(ends, t[:, None], right=True).squeeze(1).clamp(max=ends.shape[1] - 1)
+        T = sel.durations.gather(1, dom[:, None]).squeeze(1)
+        s = ((t - ends.gather(1, dom[:, None]).squeeze(1) + T) / T).clamp(0.0, 1.0)
+        a, a_d = self.monomial[sel.lo, dom], self.monomial_d[sel.lo, dom]  # [N, n, M+1], [N, n, M]
+        if self.interpolate:
+            w = sel.w[:, None, None]
+            a = torch.lerp(a, self.monomial[sel.hi, dom], w)
+            a_d = torch.lerp(a_d, self.monomial_d[sel.hi, dom], w)
+        S = s[:, None, None] ** self._powers  # [N, 1, M+1]
+        y = (a * S).sum(-1)
+        dyds = (a_d * S[..., :-1]).sum(-1)
+        return y, dyds / T[:, None], dom
+
+    def evaluate(
+        self,
+        speed: torch.Tensor | GaitSelection,
+        phase: torch.Tensor,
+        standing: torch.Tensor,
+        vy: torch.Tensor | None = None,
+        wz: torch.Tensor | None = None,
+    ) -> Reference:
+        """The reference of every env at gait phase `phase` [N] ∈ [0, 1): left step, then mirrored right step;
+        standing envs [N] (bool) get the standing pose. Optional lateral/yaw commands bend the references."""
+        sel = speed if isinstance(speed, GaitSelection) else self.select(speed)
+        p = phase.to(self.dtype)
+        second = p >= 0.5
+        right = second & ~standing
+        step_phase = torch.where(second, 2 * p - 1, 2 * p)
+        y, yd, dom = self.step_desired(sel, step_phase)
+        sign = torch.where(right[:, None], self.sign, 1.0)
+        y, yd = y * sign, yd * sign
+        tau = step_phase * sel.step_duration
+        if vy is not None and wz is not None and bool((vy != 0).any() | (wz != 0).any()):
+            y, yd = bend_for_commands(self.layout, y, yd, tau, sel.step_duration, vy.to(self.dtype), wz.to(self.dtype))
+        y = torch.where(standing[:, None], self.standing_y, y)
+        yd = torch.where(standing[:, None], 0.0, yd)
+        return Reference(y, yd, right, self.flight[dom] & ~standing, tau, sel.step_duration)
+
+
+def bend_for_commands(
+    layout: OutputLayout,
+    y: torch.Tensor,
+    yd: torch.Tensor,
+    tau: torch.Tensor,
+    T: torch.Tensor,
+    vy: torch.Tensor,
+    wz: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """References adjusted for lateral velocity `vy` and yaw rate `wz` (stance frame), see the module text."""
+    y, yd = y.clone(), yd.clone()
+    swing_time = 2 * tau - T
+    groups = (
+        (layout.body_xy, layout.body_yaw, wz * tau, wz, vy * tau, vy),
+        (layout.swing_xy, layout.swing_yaw, wz * swing_time, 2 * wz, vy * swing_time, 2 * vy),
+    )
+    for pairs, yaws, psi, dpsi, lateral, dlateral in groups:
+        if len(pairs):
+            ix, iy = pairs[:, 0], pairs[:, 1]
+            c, s, rate = torch.cos(psi)[:, None], torch.sin(psi)[:, None], dpsi[:, None]
+            x0, y0, xd0, yd0 = y[:, ix], y[:, iy], yd[:, ix], yd[:, iy]
+            x_rot, y_rot = c * x0 - s * y0, s * x0 + c * y0
+            y[:, ix], y[:, iy] = x_rot, y_rot + lateral[:, None]
+            yd[:, ix] = c * xd0 - s * yd0 - rate * y_rot
+            yd[:, iy] = s * xd0 + c * yd0 + rate * x_rot + dlateral[:, None]
+        if len(yaws):
+            y[:, yaws] += psi[:, None]
+            yd[:, yaws] += dpsi[:, None]
+    return y, yd

@@ -1,0 +1,47 @@
+"""Offscreen video of environment 0 (MuJoCo Renderer; headless: MUJOCO_GL=osmesa, set before mujoco is
+imported, with Debian's libosmesa6; play.py sets it when there is no display).
+
+Frames are collected during evaluation and written as an animated GIF with Pillow (no ffmpeg here). The
+Renderer is closed explicitly: leaving it to the garbage collector crashes OSMesa at interpreter exit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from rl_consumer.env import G1RunEnv
+
+
+class VideoRecorder:
+    def __init__(self, env: G1RunEnv, width: int = 320, height: int = 240, every: int = 2) -> None:
+        backend = env.backend
+        self.model, self.data = backend.models[0], backend.datas[0]  # type: ignore[attr-defined]
+        self.renderer = mujoco.Renderer(self.model, height=height, width=width)
+        self.camera = mujoco.MjvCamera()
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        self.camera.trackbodyid = int(self.model.jnt_bodyid[0])
+        self.camera.distance, self.camera.elevation, self.camera.azimuth = 3.0, -15.0, 90.0
+        self.every, self.count = every, 0
+        self.frames: list[np.ndarray] = []
+
+    def __call__(self, env: G1RunEnv) -> None:
+        self.count += 1
+        if self.count % self.every == 0:
+            self.renderer.update_scene(self.data, camera=self.camera)
+            self.frames.append(self.renderer.render().copy())
+
+    def save(self, path: str | Path, fps: float) -> Path:
+        from PIL import Image
+
+        path = Path(path)
+        images = [Image.fromarray(f) for f in self.frames]
+        if not images:
+            raise RuntimeError("no frames recorded")
+        images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+        return path
+
+    def close(self) -> None:
+        self.renderer.close()

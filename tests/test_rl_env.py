@@ -1,0 +1,199 @@
+"""The environment honours rsl-rl 5.x's VecEnv contract (groups, shapes, dtypes, time_outs, log, auto-reset),
+survives broken physics, terminates falls, and its commands, PD layer and randomization do what they say."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from rl_consumer.commands import straight_running
+from rl_consumer.config import CommandConfig, EnvConfig, StraightRunningConfig
+from rl_consumer.env import G1RunEnv
+from rl_consumer.synthetic import cached_synthetic_library
+
+N = 4
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    return str(cached_synthetic_library(tmp_path_factory.getbasetemp()))
+
+
+def _config(library: str, **changes) -> EnvConfig:
+    cfg = EnvConfig(num_envs=N, library=library, seed=3)
+    cfg.sim.num_threads = 2
+    for key, value in changes.items():
+        section, name = key.split("__")
+        setattr(getattr(cfg, section), name, value)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def env(library):
+    env = G1RunEnv(_config(library))
+    yield env
+    env.close()
+
+
+def test_vec_env_contract(env):
+    assert isinstance(env, VecEnv)
+    assert env.num_envs == N and env.num_actions == 29
+    assert env.max_episode_length == 1000  # 20 s at 50 Hz
+    assert env.episode_length_buf.shape == (N,)
+    obs = env.get_observations()
+    assert isinstance(obs, TensorDict) and set(obs.keys()) == {"policy", "critic"}
+    n_actor = sum(w for _, w in env.obs_layout["policy"])
+    n_critic = sum(w for _, w in env.obs_layout["critic"])
+    assert obs["policy"].shape == (N, n_actor) == (N, 98)
+    assert obs["critic"].shape == (N, n_critic) and n_critic > n_actor
+    assert obs["policy"].dtype == torch.float32
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        obs, reward, dones, extras = env.step(0.3 * torch.randn(N, env.num_actions, generator=gen))
+        assert isinstance(obs, TensorDict) and obs["policy"].shape == (N, n_actor)
+        assert reward.shape == (N,) and reward.dtype == torch.float32 and torch.isfinite(reward).all()
+        assert dones.shape == (N,)
+        assert extras["time_outs"].shape == (N,)
+        log = extras["log"]
+        for term in ("clf_tracking", "clf_decay", "holonomic_position", "holonomic_velocity", "contact", "torque",
+                     "action_rate", "joint_limit", "torque_limit"):  # fmt: skip
+            assert f"Reward/{term}" in log
+        assert all("/" in key for key in log)
+        assert all(torch.as_tensor(v).numel() == 1 for v in log.values())
+        # the logged terms are the reward's parts
+        total = sum(float(v) for k, v in log.items() if k.startswith("Reward/"))
+        assert total == pytest.approx(float(reward.double().mean()), rel=1e-4, abs=1e-6)
+
+
+def test_time_out_resets_and_is_flagged(library):
+    cfg = _config(library, sim__episode_length_s=0.2, terminations__min_base_height=-1e9)
+    cfg.terminations.illegal_contact = False
+    env = G1RunEnv(cfg)
+    try:
+        steps = env.max_episode_length
+        assert steps == 10
+        for _ in range(steps - 1):
+            _, _, dones, extras = env.step(torch.zeros(N, env.num_actions))
+            assert not dones.any() and not extras["time_outs"].any()
+        obs, _, dones, extras = env.step(torch.ones(N, env.num_actions))
+        assert dones.all() and extras["time_outs"].all()
+        assert (env.episode_length_buf == 0).all()
+        prev_action = obs["policy"][:, -31:-2]  # the observation is the reset one: no previous action
+        assert prev_action.abs().max() == 0
+    finally:
+        env.close()
+
+
+def test_unstable_physics_resets_that_env_and_is_counted(library):
+    env = G1RunEnv(_config(library))
+    try:
+        env.step(torch.zeros(N, env.num_actions))
+        env.backend.datas[1].qvel[:] = np.nan
+        obs, reward, dones, extras = env.step(torch.zeros(N, env.num_actions))
+        assert bool(dones[1]) and not bool(extras["time_outs"][1])
+        assert float(extras["log"]["Termination/unstable"]) >= 1
+        assert env.unstable_total >= 1
+        assert torch.isfinite(obs["policy"]).all() and torch.isfinite(obs["critic"]).all()
+        assert torch.isfinite(reward).all()
+        assert np.isfinite(env.backend.datas[1].qvel).all()  # reset to a valid state
+        # the reset rows were tracked on their own: the result equals tracking every env from scratch
+        full = env._track(env.backend.state(), torch.zeros(N, dtype=torch.bool))
+        assert torch.allclose(full.V, env.tracking.V) and torch.allclose(full.y, env.tracking.y)
+        assert torch.equal(full.ref.right, env.tracking.ref.right)
+    finally:
+        env.close()
+
+
+def test_fall_terminates_without_time_out(env):
+    qpos = env.task.default_qpos.copy()  # robot 2 lies on its back: the torso touches the ground
+    qpos[2], qpos[3:7] = 0.05, [np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0]
+    env.backend.reset(np.array([2]), qpos[None], np.zeros((1, env.task.model.nv)))
+    assert env.backend.state().illegal_contact.tolist() == [False, False, True, False]
+    _, _, dones, extras = env.step(torch.zeros(N, env.num_actions))
+    assert bool(dones[2]) and not bool(extras["time_outs"][2])
+    assert float(extras["log"]["Termination/fall"]) >= 1 / N
+    assert env.backend.datas[2].qpos[2] > 0.5  # reset, standing again
+
+
+def test_low_base_is_a_fall(library):
+    env = G1RunEnv(_config(library, terminations__min_base_height=5.0))
+    try:
+        _, _, dones, extras = env.step(torch.zeros(N, env.num_actions))
+        assert dones.all() and not extras["time_outs"].any()
+    finally:
+        env.close()
+
+
+def test_straight_running_layer_saturates_and_steers_back():
+    cfg, cmd = StraightRunningConfig(), CommandConfig()
+    err = torch.tensor([0.1, -0.1, 5.0, 0.0], dtype=torch.float64)
+    yaw = torch.tensor([0.0, 0.0, 0.0, 2 * math.pi + 0.2], dtype=torch.float64)
+    vy, wz = straight_running(cfg, cmd, err, torch.zeros_like(err), yaw, torch.zeros_like(err))
+    assert vy[0].item() == pytest.approx(-0.15) and vy[1].item() == pytest.approx(0.15)
+    assert vy[2].item() == cmd.vy_range[0]  # saturated
+    assert wz[3].item() == pytest.approx(-cfg.kp_yaw * 0.2)  # the heading error is wrapped
+    vy, _ = straight_running(cfg, cmd, torch.zeros(1), torch.tensor([1.0]), torch.zeros(1), torch.zeros(1))
+    assert vy.item() == pytest.approx(-cfg.kd_lateral)
+
+
+def test_pd_layer_in_the_loop_commands_from_the_state(library):
+    cfg = _config(library, commands__straight_running_fraction=1.0, commands__standing_fraction=0.0)
+    env = G1RunEnv(cfg)
+    try:
+        for i in range(N):  # offset every robot sideways from its line
+            env.backend.datas[i].qpos[1] += 0.2
+        env.step(torch.zeros(N, env.num_actions))
+        assert env.commands.straight.all()
+        assert (env.commands.vy < 0).all()  # steering back towards the line
+        assert (env.commands.vy >= cfg.commands.vy_range[0]).all()
+    finally:
+        env.close()
+
+
+def test_randomization_changes_the_physics_per_env(library):
+    env = G1RunEnv(_config(library))
+    try:
+        kp = np.stack([m.actuator_gainprm[:, 0] for m in env.backend.models])
+        nominal = env.task.model.actuator_gainprm[:, 0]
+        assert np.abs(kp - nominal).max() > 0 and not np.allclose(kp[0], kp[1])
+        lo, hi = env.cfg.randomization.kp_scale
+        assert (kp / nominal >= lo - 1e-12).all() and (kp / nominal <= hi + 1e-12).all()
+        assert torch.allclose(env.kp, torch.from_numpy(kp))  # the torque-limit term sees the same gains
+        floor = mujoco.mj_name2id(env.task.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        frictions = [m.geom_friction[floor, 0] for m in env.backend.models]
+        assert len(set(frictions)) == N
+    finally:
+        env.close()
+
+
+def test_no_randomization_shares_the_nominal_model(library):
+    env = G1RunEnv(_config(library, randomization__enabled=False))
+    try:
+        assert all(m is env.task.model for m in env.backend.models)
+    finally:
+        env.close()
+
+
+def test_observation_layout_names_the_columns(env):
+    obs, _, _, _ = env.step(torch.zeros(N, env.num_actions))
+    start, columns = 0, {}
+    for name, width in env.obs_layout["critic"]:
+        columns[name] = slice(start, start + width)
+        start += width
+    critic = obs["critic"]
+    assert torch.allclose(critic[:, columns["y"]], env.tracking.y.float())
+    assert torch.allclose(critic[:, columns["y_ref"]], env.tracking.ref.y.float())
+    assert torch.allclose(critic[:, columns["command"]], env.commands.as_tensor().float())
+    phase = critic[:, columns["phase"]]
+    assert torch.allclose(phase[:, 0] ** 2 + phase[:, 1] ** 2, torch.ones(N))
+    assert torch.allclose(phase[:, 0], torch.sin(2 * torch.pi * env.phase).float(), atol=1e-6)
+    # the actor sees the critic's leading terms, with noise on the sensor terms only
+    n_actor = obs["policy"].shape[1]
+    noisy = (obs["policy"] - critic[:, :n_actor]).abs().amax(0)
+    assert noisy[columns["command"]].max() == 0 and noisy[columns["joint_vel"]].max() > 0

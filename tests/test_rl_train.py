@@ -1,0 +1,132 @@
+"""End to end: `python rl_consumer/train.py` runs 2 PPO iterations on a few environments and writes a checkpoint
+that play.py loads and evaluates; the exported ONNX policy equals the torch policy; play.py writes a video."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from rl_consumer.config import REPO_ROOT
+from rl_consumer.export import onnx_torch_difference
+from rl_consumer.play import load_policy, load_train_config, play
+from rl_consumer.synthetic import cached_synthetic_library
+
+
+def _run(args: list[str], **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, *args],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1", **env},
+    )
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    library = cached_synthetic_library(tmp_path_factory.getbasetemp())
+    logs = tmp_path_factory.mktemp("logs")
+    args = ["rl_consumer/train.py", "--library", str(library), "--num-envs", "4", "--iterations", "2"]
+    done = _run([*args, "--log-dir", str(logs), "--run-name", "smoke", "--threads", "2"])
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "Learning iteration 1/2" in done.stdout  # progress output
+    (run,) = logs.iterdir()
+    return run
+
+
+def test_training_writes_checkpoints_logs_and_config(run_dir):
+    assert (run_dir / "model_1.pt").is_file()
+    assert list(run_dir.glob("events.out.tfevents.*")), "no tensorboard log"
+    cfg = load_train_config(run_dir / "model_1.pt")
+    assert cfg.env.num_envs == 4 and cfg.iterations == 2
+    assert cfg.policy.hidden_dims == (512, 256, 128) and cfg.ppo.entropy_coef == 0.008
+    saved = torch.load(run_dir / "model_1.pt", weights_only=False)
+    assert saved["iter"] == 1 and "actor_state_dict" in saved
+
+
+def test_play_evaluates_the_checkpoint_and_exports_onnx(run_dir, tmp_path):
+    speeds = [1.5, 2.5]
+    report = play(run_dir, speeds=speeds, duration_s=1.0, envs_per_speed=1, export_dir=tmp_path, straight=True)
+    assert report.checkpoint.name == "model_1.pt"
+    assert [r.speed for r in report.results] == speeds
+    for r in report.results:
+        assert 0.0 <= r.survival <= 1.0 and 0.0 < r.survival_time_s <= 1.0 + 1e-9
+        assert 0.0 <= r.flight_fraction <= 1.0
+        assert np.isfinite([r.vx_error, r.output_rms, r.mean_V, r.lateral_drift, r.yaw_error]).all()
+        assert r.mean_V > 0
+    assert report.onnx is not None and report.onnx_max_error is not None and report.onnx_max_error < 1e-5
+    meta = json.loads((tmp_path / "policy.json").read_text())
+    assert len(meta["joint_names"]) == 29 and meta["joint_names"][0] == "left_hip_pitch_joint"
+    assert sum(o["width"] for o in meta["observation"]) == 98
+    assert [o["name"] for o in meta["observation"]][-1] == "phase"
+    assert len(meta["kp"]) == len(meta["action_scale"]) == len(meta["default_joint_pos"]) == 29
+
+
+def test_onnx_matches_torch_on_random_observations(run_dir, tmp_path):
+    from rl_consumer.env import G1RunEnv
+    from rl_consumer.export import export_onnx
+
+    cfg = load_train_config(run_dir / "model_1.pt")
+    cfg.env.num_envs = 2
+    cfg.env.randomization.enabled = False
+    env = G1RunEnv(cfg.env)
+    try:
+        policy = load_policy(env, cfg, run_dir / "model_1.pt")
+        onnx_path, _ = export_onnx(policy, env, tmp_path)
+        obs = 3 * torch.randn(64, 98, generator=torch.Generator().manual_seed(0))
+        assert onnx_torch_difference(onnx_path, policy, obs) < 1e-5
+        out = policy(TensorDict({"policy": obs}, batch_size=[64]))
+        assert out.shape == (64, 29) and out.std() > 0  # a real, input-dependent policy
+    finally:
+        env.close()
+
+
+def test_play_cli_writes_a_video(run_dir, tmp_path):
+    video = tmp_path / "run.gif"
+    done = _run(
+        ["rl_consumer/play.py", str(run_dir), "--duration", "0.4", "--speeds", "2.0", "--envs-per-speed", "1",
+         "--video", str(video)],
+        MUJOCO_GL="osmesa",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "v_cmd" in done.stdout and "2.00" in done.stdout
+    from PIL import Image
+
+    with Image.open(video) as gif:
+        assert gif.n_frames == 10 and gif.size == (320, 240)
+
+
+def test_resume_continues_from_the_checkpoint(run_dir, tmp_path):
+    from rl_consumer.train import train
+
+    cfg = load_train_config(run_dir / "model_1.pt")
+    cfg.iterations = 1
+    out = train(cfg, resume=str(run_dir / "model_1.pt"), log_dir=tmp_path / "resumed")
+    before = torch.load(run_dir / "model_1.pt", weights_only=False)["actor_state_dict"]
+    after = torch.load(out / "model_1.pt", weights_only=False)["actor_state_dict"]  # rsl-rl keeps the index
+    samples = cfg.num_steps_per_env * cfg.env.num_envs
+    assert int(after["obs_normalizer.count"]) == int(before["obs_normalizer.count"]) + samples  # continued
+    assert not torch.equal(after["mlp.0.weight"], before["mlp.0.weight"])  # and trained on
+
+
+def test_config_round_trips_through_json():
+    from rl_consumer.config import TrainConfig, from_dict, to_dict
+
+    cfg = TrainConfig()
+    cfg.env.rewards.clf_decay = False
+    cfg.env.rewards.clf.q_overrides = {"com_z": (2.0, 1.0)}
+    cfg.policy.hidden_dims = (64, 32)
+    back = from_dict(TrainConfig, json.loads(json.dumps(to_dict(cfg))))
+    assert back == cfg
+    rsl = back.rsl_rl()
+    assert rsl["algorithm"]["desired_kl"] == 0.01 and rsl["algorithm"]["num_mini_batches"] == 4
+    assert rsl["actor"]["hidden_dims"] == [64, 32] and rsl["obs_groups"] == {"actor": ["policy"], "critic": ["critic"]}
