@@ -172,6 +172,15 @@ def check_gait(
     metric["joint_limit_excess"] = max(excess, 0.0)
     if excess > 1e-6:
         check.failures.append(f"joint limit exceeded by {excess:.2e} rad")
+    # an optimizer's exploit rather than a gait: a joint resting on its limit through a whole domain
+    margin_to_limit = np.minimum(g.q[:, joints_q] - lo, hi - g.q[:, joints_q])
+    for d, name in enumerate(g.domains):
+        nodes = g.domain_index == d
+        if not np.any(nodes):
+            continue
+        pinned = np.flatnonzero(np.all(margin_to_limit[nodes] < 1e-4, axis=0))
+        if pinned.size:
+            check.failures.append(f"{', '.join(robot.joint_names[j] for j in pinned)} on the limit through {name}")
 
     _check_periodicity(robot, problem, g, check, tol)
     _check_outputs(robot, problem, g, check, tol, held)

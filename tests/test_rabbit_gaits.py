@@ -168,3 +168,22 @@ def test_relaxed_start_then_full_problem_converges(rabbit):
     assert np.abs(alpha).max() > 0.1  # the curves were fitted to the relaxed motion, not left at zero
     result = NLPSolver(tr.nlp, config.ipopt).solve(x0, np.array([1.6]))
     assert result.converged and result.max_violation < 1e-8
+
+
+def test_verify_flags_a_joint_resting_on_its_limit(walk_library: Path, rabbit):
+    """A joint pinned to its limit through a domain is an optimizer's exploit, not a gait: verify says so."""
+    import dataclasses
+
+    from hybridopt.gaitlib import Gait
+    from hybridopt.verify import check_gait, find_robot_file, problem_of
+
+    library = GaitLibrary.open(walk_library)
+    problem = problem_of(library, find_robot_file("rabbit"))
+    gait = library.gait(library.names[0])
+    assert not any("on the limit" in f for f in check_gait(rabbit, problem, gait).failures)
+    q = gait.q.copy()
+    q[:, rabbit.model.idx_qs[rabbit.model.getJointId("left_knee")]] = 0.0  # the knee's lower limit
+    pinned = Gait(gait.name, dataclasses.replace(gait.data, q=q))
+    assert any(
+        "left_knee on the limit through single_support" in f for f in check_gait(rabbit, problem, pinned).failures
+    )
