@@ -172,9 +172,10 @@ def check_gait(
     metric["joint_limit_excess"] = max(excess, 0.0)
     if excess > 1e-6:
         check.failures.append(f"joint limit exceeded by {excess:.2e} rad")
-    # an optimizer's exploit rather than a gait: a joint resting on its limit through a whole domain
+    # an optimizer's exploit rather than a gait: a joint resting on its limit through a whole domain (a standing
+    # pose, speed 0, may lock a knee straight: that is no exploit)
     margin_to_limit = np.minimum(g.q[:, joints_q] - lo, hi - g.q[:, joints_q])
-    for d, name in enumerate(g.domains):
+    for d, name in enumerate(g.domains if g.speed > 0 else []):
         nodes = g.domain_index == d
         if not np.any(nodes):
             continue
