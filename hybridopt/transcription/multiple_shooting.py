@@ -28,6 +28,7 @@ from hybridopt.model.robot import Robot
 from hybridopt.model.symbolic import Reference
 from hybridopt.model.symmetry import mirrored_name
 from hybridopt.transcription.contacts import ContactModel
+from hybridopt.transcription.costs import CostContext, add_domain_costs
 from hybridopt.transcription.nlp_builder import NLPBuilder
 from hybridopt.transcription.outputs import output_functions
 
@@ -54,12 +55,6 @@ class ImpactVariables:
     contacts: tuple[str, ...]
     V_PLUS: ca.SX
     IMPULSE: dict[str, ca.SX]
-
-
-def _trapezoid_weights(n: int) -> np.ndarray:
-    w = np.ones(n + 1)
-    w[0] = w[-1] = 0.5
-    return w
 
 
 class GaitTranscription:
@@ -321,31 +316,8 @@ class GaitTranscription:
             self.nlp.constrain(f"lateral_spacing[{spec.contact}]", f"{label}[{k}]", gap, lb=spec.min, ub=np.inf)
 
     def _costs(self, dv: DomainVariables) -> None:
-        d = dv.domain
-        w = _trapezoid_weights(d.intervals)
-        h = dv.T / d.intervals
-        costs = self.config.costs
-        v_idx = self.robot.actuated_v_index
-        for name, weight in costs.items():
-            if weight == 0:
-                continue
-            terms = []
-            for k in range(d.nodes):
-                if name == "torque":
-                    terms.append(ca.sumsqr(dv.TAU[:, k]))
-                elif name == "joint_velocity":
-                    terms.append(ca.sumsqr(dv.V[v_idx, k]))
-                elif name == "joint_acceleration":
-                    terms.append(ca.sumsqr(dv.A[v_idx, k]))
-                elif name == "contact_force":
-                    terms.append(sum((ca.sumsqr(dv.LAM[c][:, k]) for c in d.contacts), ca.SX(0)))
-                elif name == "posture":  # distance of the joints from guess.pose: makes a static optimum unique
-                    terms.append(ca.sumsqr(dv.Q[self._joint_q, k] - ca.DM(self._posture)))
-                elif name == "acceleration_smoothness":
-                    # trapezoidal collocation fixes a_k + a_{k+1} only, so an alternating a (and, in stance, an
-                    # alternating contact force) would cost nothing: penalize consecutive differences
-                    terms.append(ca.sumsqr(dv.A[:, min(k + 1, d.nodes - 1)] - dv.A[:, k]))
-            self.nlp.minimize(name, weight * h * sum(float(wk) * t for wk, t in zip(w, terms, strict=True)))
+        ctx = CostContext(self.robot.actuated_v_index, self._joint_q, self._posture)
+        add_domain_costs(self.nlp, dv, self.config.costs, ctx)
 
     def _transitions(self) -> None:
         nlp, robot, sym = self.nlp, self.robot, self.robot.symbolic
