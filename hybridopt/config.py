@@ -311,3 +311,21 @@ def check_against_robot(config: ProblemConfig, robot) -> None:
             raise ConfigError(config.file, f"outputs.list[{i}].joint", f"unknown actuated joint {out.joint!r}")
         if out.frame and not robot.model.existFrame(out.frame):
             raise ConfigError(config.file, f"outputs.list[{i}].frame", f"unknown frame {out.frame!r}")
+
+
+def library_header(robot, config: ProblemConfig):
+    """The gait-library header of ``config`` solved for ``robot`` (a :class:`hybridopt.model.robot.Robot`): shared by
+    the solver and by anything else that writes a library, so every writer records the same provenance."""
+    import hybridopt
+    from hybridopt.gaitlib import LibraryHeader
+
+    return LibraryHeader(
+        robot=robot.name,
+        robot_model_sha256=robot.model_sha256,
+        hybridopt_version=hybridopt.__version__,
+        problem_yaml=config.text,
+        joint_names=list(robot.joint_names),
+        actuated_v_index=robot.actuated_v_index.copy(),
+        output_names=[o.name for o in config.outputs],
+        output_kinds=[o.kind for o in config.outputs],
+    )

@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-import hybridopt
 from hybridopt.bezier import bezier_fit
-from hybridopt.config import ProblemConfig, load_problem
-from hybridopt.gaitlib import GaitData, LibraryHeader, write_library
+from hybridopt.config import ProblemConfig, library_header, load_problem
+from hybridopt.gaitlib import GaitData, write_library
 from hybridopt.measured_outputs import measure_outputs, reference_points
 from hybridopt.model.robot import Robot, load_robot
 from rl_consumer import g1
@@ -164,16 +163,7 @@ def write_synthetic_library(
         base = np.array([0.24, 0.10, 0.05, 0.05][:n_domains])
         durations = base * (1.0 - 0.1 * (v - speeds[0]))
         gaits[f"v{v:.2f}".replace(".", "_")] = _gait(robot, problem, v, durations, z0)
-    header = LibraryHeader(
-        robot=robot.name,
-        robot_model_sha256=robot.model_sha256,
-        hybridopt_version=hybridopt.__version__,
-        problem_yaml=problem.text,
-        joint_names=list(robot.joint_names),
-        actuated_v_index=robot.actuated_v_index.copy(),
-        output_names=[o.name for o in problem.outputs],
-        output_kinds=[o.kind for o in problem.outputs],
-    )
+    header = library_header(robot, problem)
     path = Path(path)
     write_library(path, header, gaits, _standing(robot, problem, z0) if standing else None)
     return path

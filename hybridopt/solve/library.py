@@ -6,25 +6,11 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-import hybridopt
-from hybridopt.config import ProblemConfig, check_against_robot, load_problem
-from hybridopt.gaitlib import LibraryHeader, write_library
+from hybridopt.config import ProblemConfig, check_against_robot, library_header, load_problem
+from hybridopt.gaitlib import write_library
 from hybridopt.model.robot import Robot, load_robot
 from hybridopt.solve.continuation import ContinuationReport, solve_library
 from hybridopt.transcription.multiple_shooting import GaitTranscription
-
-
-def library_header(robot: Robot, config: ProblemConfig) -> LibraryHeader:
-    return LibraryHeader(
-        robot=robot.name,
-        robot_model_sha256=robot.model_sha256,
-        hybridopt_version=hybridopt.__version__,
-        problem_yaml=config.text,
-        joint_names=list(robot.joint_names),
-        actuated_v_index=robot.actuated_v_index.copy(),
-        output_names=[o.name for o in config.outputs],
-        output_kinds=[o.kind for o in config.outputs],
-    )
 
 
 def build(config_path: str | Path) -> tuple[Robot, ProblemConfig, GaitTranscription]:
