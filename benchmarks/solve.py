@@ -1,11 +1,15 @@
-"""Gait-library solve times, beside the published numbers for the same RABBIT benchmark.
+"""Gait-library solve times: RABBIT beside the published numbers for the same benchmark, and the G1 running library.
 
 The RABBIT 10-gait walking library (0.15–1.05 m/s, 25 intervals, 4 Bézier outputs, ∫τ² cost) is the classic
 comparison: FROST 6.9 s, a CasADi formulation of FROST 2.2 s, TROPIC 1.5 s average per gait (IROS 2020, i7-3770,
 IPOPT + ma57). Here: IPOPT + MUMPS, one NLP build for the whole library (speed is an NLP parameter), each gait
 warm-started from the previous one. The whole library is solved ``--repeat`` times and the median run is shown.
 
-    python benchmarks/solve.py [--problem robots/rabbit/walk.yaml] [--repeat 3] [--ipopt mu_init=1e-3 ...]
+The G1 running library (20 gaits, 3.0 → 1.1 m/s, 27 outputs) is solved once (minutes): its cold start at the fastest
+speed (the relaxed problem's build and solve, then the full problem), the warm-started gaits, and the whole library
+with its build, against the issue's targets on a 2-core machine.
+
+    python benchmarks/solve.py [--problem robots/rabbit/walk.yaml] [--repeat 3] [--g1 | --no-g1] [--ipopt k=v ...]
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ def run_once(problem: Path, ipopt: dict) -> dict:
     report = solve_library(tr, list(config.speeds), {**config.ipopt, **ipopt}, log=None)
     times = np.array(report.solve_times_s)
     return {
+        "cold_start_s": report.cold_start_s,
+        "wall_s": report.wall_time_s + transcribe_s,
         "transcribe_s": transcribe_s,
         "build_s": report.build_time_s,
         "mean_s": float(times.mean()),
@@ -51,7 +57,37 @@ def run_once(problem: Path, ipopt: dict) -> dict:
         "n_variables": report.n_variables,
         "n_constraints": report.n_constraints,
         "gaits": len(times),
+        "first_s": float(times[0]),
+        "warm_s": times[1:].tolist(),
     }
+
+
+G1_TARGETS = {"cold": 30.0, "warm_mean": 5.0, "library": 150.0}
+
+
+def print_g1(run: dict) -> None:
+    its = run["iterations"]
+    print(
+        f"\nG1 running library: {run['gaits']} gaits, {run['n_variables']} variables, {run['n_constraints']} "
+        f"constraints; one run"
+    )
+    print(f"{'':<44} {'seconds':>9} {'iterations':>11} {'target [s]':>11}")
+    cold = run["cold_start_s"] + run["first_s"]
+    print(f"{'cold 3.0 m/s: relaxed start (build + solve)':<44} {run['cold_start_s']:9.1f} {'':>11} {'':>11}")
+    print(f"{'cold 3.0 m/s: full problem':<44} {run['first_s']:9.1f} {its[0]:11d} {'':>11}")
+    print(f"{'cold 3.0 m/s: total (without the build)':<44} {cold:9.1f} {'':>11} {G1_TARGETS['cold']:11.0f}")
+    warm = np.array(run["warm_s"])
+    print(
+        f"{'warm-started gaits: mean':<44} {warm.mean():9.2f} {statistics.mean(its[1:]):11.1f} "
+        f"{G1_TARGETS['warm_mean']:11.0f}"
+    )
+    print(f"{'warm-started gaits: max':<44} {warm.max():9.2f} {max(its[1:]):11d} {'':>11}")
+    print(f"{'transcription':<44} {run['transcribe_s']:9.1f}")
+    print(f"{'NLP build (once for the library)':<44} {run['build_s']:9.1f}")
+    print(
+        f"{'whole library incl. transcription and build':<44} {run['wall_s']:9.1f} {'':>11} "
+        f"{G1_TARGETS['library']:11.0f}"
+    )
 
 
 def main() -> None:
@@ -59,6 +95,7 @@ def main() -> None:
     parser.add_argument("--problem", default=str(ROOT / "robots/rabbit/walk.yaml"))
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--ipopt", nargs="*", default=[], help="extra IPOPT options key=value")
+    parser.add_argument("--g1", action=argparse.BooleanOptionalAction, default=True, help="also the G1 library")
     args = parser.parse_args()
     ipopt = dict(parse_option(o) for o in args.ipopt)
     runs = [run_once(Path(args.problem), ipopt) for _ in range(args.repeat)]
@@ -78,6 +115,8 @@ def main() -> None:
     print(f"IPOPT iterations per gait: mean {statistics.mean(its):.1f}, min {min(its)}, max {max(its)} ({its})")
     print(f"transcription {run['transcribe_s']:.2f} s, NLP build {run['build_s']:.2f} s (once for the library)")
     print(f"ratio to TROPIC's published average: {run['mean_s'] / 1.5:.3f} (different machine and linear solver)")
+    if args.g1:
+        print_g1(run_once(ROOT / "robots/g1/run.yaml", ipopt))
 
 
 if __name__ == "__main__":

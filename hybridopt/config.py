@@ -25,7 +25,15 @@ OUTPUT_KINDS = {
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
 FRICTION_MODELS = ("pyramid", "cone")
-COST_TERMS = ("torque", "joint_velocity", "joint_acceleration", "contact_force", "acceleration_smoothness", "posture")
+COST_TERMS = (
+    "torque",
+    "joint_velocity",
+    "joint_acceleration",
+    "contact_force",
+    "acceleration_smoothness",
+    "posture",
+    "impact_impulse",
+)
 
 
 @dataclass(frozen=True)
@@ -72,27 +80,33 @@ class ProblemConfig:
     ipopt: dict[str, Any] = field(default_factory=dict)
     guess_pose: dict[str, float] = field(default_factory=dict)
     output_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    joint_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)  # tighter than the robot's limits
     lateral_spacing: LateralSpacingSpec | None = None
     output_path: Path | None = None
     integrator: str = "trapezoidal"
+    warm_start: str = "primal"  # or "multipliers": continuation passes the neighbour's multipliers, IPOPT warm
     cold_start: str = "direct"  # or "relaxed": solve without virtual constraints first (hybridopt.solve.initial_guess)
+    ground_margin: float = 0.0  # m: free contacts' least height at the nodes between leaving and reaching the ground
     standing_file: Path | None = None  # a problem whose single gait is stored as the library's standing pose
     text: str = ""
 
 
 def _domain(sec: Section) -> tuple[Domain, Transition]:
-    sec.reject_unknown({"name", "contacts", "intervals", "duration", "exit", "integrator"})
+    sec.reject_unknown({"name", "contacts", "intervals", "duration", "exit", "integrator", "fitted_outputs"})
     name = sec.get("name", str)
     contacts = sec.get("contacts", list)
     if not all(isinstance(c, str) for c in contacts):
         raise sec.error("contacts", "expected a list of contact names")
     duration = sec.floats("duration", 2)
     intervals = sec.get("intervals", int)
+    fitted = sec.get("fitted_outputs", list, [])
+    if not all(isinstance(f, str) for f in fitted):
+        raise sec.error("fitted_outputs", "expected a list of output names")
     try:
         integrator = sec.get("integrator", str, None)
         if integrator is not None and integrator not in INTEGRATORS:
             raise sec.error("integrator", f"expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
-        domain = Domain(name, tuple(contacts), intervals, (duration[0], duration[1]), integrator)
+        domain = Domain(name, tuple(contacts), intervals, (duration[0], duration[1]), integrator, tuple(fitted))
     except ValueError as exc:
         raise sec.error("", str(exc)) from None
     ex = sec.section("exit")
@@ -139,6 +153,20 @@ def _output(sec: Section, index: int) -> OutputSpec:
 INTEGRATORS = ("trapezoidal", "semi_implicit_euler")
 
 
+def _choice(root: Section, key: str, choices: tuple[str, ...]) -> str:
+    value = root.get(key, str, choices[0])
+    if value not in choices:
+        raise root.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def _ground_margin(root: Section) -> float:
+    value = root.get("ground_margin", float, 0.0)
+    if value < 0:
+        raise root.error("ground_margin", f"a height above the ground: expected >= 0, got {value}")
+    return value
+
+
 def _integrator(root: Section) -> str:
     value = root.get("integrator", str, "trapezoidal")
     if value not in INTEGRATORS:
@@ -183,16 +211,19 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "outputs",
             "friction",
             "clearance",
+            "ground_margin",
             "costs",
             "speeds",
             "solver",
             "output",
             "guess",
             "output_bounds",
+            "joint_bounds",
             "lateral_spacing",
             "standing",
             "integrator",
             "cold_start",
+            "warm_start",
         }
     )
     robot_file = (path.parent / root.get("robot", str)).resolve()
@@ -217,6 +248,10 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
     if len(set(names)) != len(names):
         raise out_sec.error("list", f"output names must be unique, got {names}")
 
+    for i, d in enumerate(system.domains):
+        for f in d.fitted_outputs:
+            if f not in names:
+                raise ConfigError(path, f"domains[{i}].fitted_outputs", f"{f!r} is not an output name")
     friction = root.get("friction", str, "pyramid")
     if friction not in FRICTION_MODELS:
         raise root.error("friction", f"expected one of {', '.join(FRICTION_MODELS)}, got {friction!r}")
@@ -234,6 +269,13 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         if not lo < hi:
             raise bounds_sec.error(str(key), f"expected [lower, upper] with lower < upper, got [{lo}, {hi}]")
         output_bounds[str(key)] = (lo, hi)
+    joint_sec = root.section("joint_bounds", {})
+    joint_bounds: dict[str, tuple[float, float]] = {}
+    for key in joint_sec.data:
+        lo, hi = joint_sec.floats(str(key), 2)
+        if not lo < hi:
+            raise joint_sec.error(str(key), f"expected [lower, upper] with lower < upper, got [{lo}, {hi}]")
+        joint_bounds[str(key)] = (lo, hi)
     spacing = None
     if "lateral_spacing" in root:
         sp_sec = root.section("lateral_spacing")
@@ -271,16 +313,19 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         bezier_degree=degree,
         friction_model=friction,
         clearance=clearance,
+        ground_margin=_ground_margin(root),
         costs=costs,
         speeds=speeds,
         ipopt=dict(solver.section("ipopt", {}).data),
         guess_pose={str(k): float(v) for k, v in pose.items()},
         output_bounds=output_bounds,
+        joint_bounds=joint_bounds,
         lateral_spacing=spacing,
         output_path=(path.parent / output).resolve() if output else None,
         standing_file=_standing_file(root, path),
         integrator=_integrator(root),
         cold_start=_cold_start(root),
+        warm_start=_choice(root, "warm_start", ("primal", "multipliers")),
         text=text,
     )
 
@@ -306,6 +351,16 @@ def check_against_robot(config: ProblemConfig, robot) -> None:
     for joint in config.guess_pose:
         if not robot.model.existJointName(joint):
             raise ConfigError(config.file, f"guess.pose.{joint}", "unknown joint")
+    for joint, (lo, hi) in config.joint_bounds.items():
+        if joint not in robot.joint_names:
+            raise ConfigError(config.file, f"joint_bounds.{joint}", "unknown actuated joint")
+        iq = robot.model.idx_qs[robot.model.getJointId(joint)]
+        if lo < robot.q_lower[iq] - 1e-12 or hi > robot.q_upper[iq] + 1e-12:
+            raise ConfigError(
+                config.file,
+                f"joint_bounds.{joint}",
+                f"[{lo}, {hi}] must lie inside the robot's limits [{robot.q_lower[iq]:.4g}, {robot.q_upper[iq]:.4g}]",
+            )
     for i, out in enumerate(config.outputs):
         if out.kind == "joint" and out.joint not in robot.joint_names:
             raise ConfigError(config.file, f"outputs.list[{i}].joint", f"unknown actuated joint {out.joint!r}")

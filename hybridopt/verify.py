@@ -28,11 +28,13 @@ class Tolerances:
     dynamics: float = 1e-6  # N m (or N), absolute
     mujoco_relative: float = 1e-3  # of the torque scale
     periodicity: float = 1e-6
-    bezier: float = 1e-6
+    bezier: float = 1e-6  # imposed outputs
+    fitted_curve: float = 5e-3  # m / rad: outputs whose curve is a least-squares fit (a domain's fitted_outputs)
     contact_drift: float = 1e-6  # m / rad: a held contact's motion over its domain
     force_margin: float = -1e-6  # N: friction / CoP margins may not be negative beyond this
     ground: float = -1e-6  # m
     min_flight: float = 0.0  # s
+    flight_clearance: float = 0.0  # m: both feet strictly above the ground at the flight's interior nodes
     ballistic_velocity: float = 0.05  # m/s: COM velocity change in flight vs g·T
     angular_momentum: float = 0.2  # N m s: centroidal angular momentum drift in flight
 
@@ -236,16 +238,26 @@ def _check_outputs(robot: Robot, problem: ProblemConfig, g, check: GaitCheck, to
         check.metrics["bezier_fit"] = 0.0
         return
     refs = reference_points(robot, problem.stance_contact, g.q, g.domain_index, held)
-    error = 0.0
+    error = fitted_error = 0.0
     starts = np.concatenate([[0.0], np.cumsum(g.domain_durations)])
+    names = [o.name for o in problem.outputs]
+    fitted = [np.isin(names, d.fitted_outputs) for d in problem.system.domains]
     for k in range(len(g.t)):
         d = int(g.domain_index[k])
         s = (g.t[k] - starts[d]) / g.domain_durations[d]
         measured = measure_outputs(robot, problem.outputs, g.q[k], refs[k])
-        error = max(error, float(np.abs(measured - bezier_eval(g.bezier[d], s)[0]).max()))
+        deviation = np.abs(measured - bezier_eval(g.bezier[d], s)[0])
+        error = max(error, float(deviation[~fitted[d]].max(initial=0.0)))
+        fitted_error = max(fitted_error, float(deviation[fitted[d]].max(initial=0.0)))
     check.metrics["bezier_fit"] = error
+    check.metrics["fitted_curve_error"] = fitted_error
     if error > tol.bezier:
         check.failures.append(f"Bézier fit error {error:.2e} > {tol.bezier:.0e}")
+    if fitted_error > tol.fitted_curve:
+        check.failures.append(
+            f"a fitted output (e.g. the COM in flight) is {fitted_error:.2e} off its least-squares curve "
+            f"> {tol.fitted_curve:.0e}: the curve does not describe the motion"
+        )
 
 
 def _check_flight(robot: Robot, problem: ProblemConfig, g, check: GaitCheck, tol: Tolerances, held) -> None:
@@ -282,7 +294,7 @@ def _check_flight(robot: Robot, problem: ProblemConfig, g, check: GaitCheck, tol
                 placement = robot.data.oMf[contact.frame_id]
                 lowest = min(lowest, min(float(placement.act(c)[2]) for c in corners))
         check.metrics["flight_min_height"] = float(lowest)
-        if not lowest > 0:
+        if not lowest > tol.flight_clearance:
             check.failures.append(f"a foot touches the ground during flight (lowest point {lowest:.2e} m)")
 
 
@@ -347,6 +359,7 @@ COLUMNS = [
     ("periodicity", "period", "{:7.1e}"),
     ("impact_vs_closed_form", "impact", "{:7.1e}"),
     ("bezier_fit", "bezier", "{:7.1e}"),
+    ("fitted_curve_error", "fitted", "{:7.1e}"),
     ("contact_drift", "drift", "{:7.1e}"),
     ("contact_velocity", "Jc v", "{:7.1e}"),
     ("force_margin", "f margin", "{:8.2f}"),

@@ -1,4 +1,5 @@
-"""G1: the standing pose solved from scratch and verified by engines that did not produce it."""
+"""G1: the standing pose and a running gait solved from scratch, and the shipped running library, each verified by
+engines that did not produce them (MuJoCo's inverse dynamics, Pinocchio)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,34 @@ import pytest
 from hybridopt.gaitlib import write_library
 from hybridopt.solve.continuation import solve_library
 from hybridopt.solve.library import build, library_header
-from hybridopt.verify import check_gait
+from hybridopt.verify import check_gait, verify_library
 
 ROOT = Path(__file__).resolve().parents[1]
+RUN = ROOT / "robots" / "g1" / "run.yaml"
+SHIPPED = ROOT / "library" / "g1_run.h5"
+POSTURE_LIMITS = {"pelvis_roll": np.radians(15), "pelvis_pitch": np.radians(20), "pelvis_yaw": np.radians(15)}
+
+
+def _mujoco(robot):
+    import mujoco
+
+    from hybridopt.model.mujoco_model import build_mujoco_model
+
+    mj = build_mujoco_model(robot)
+    mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    return mj
+
+
+def _assert_running(check, gait, output_names) -> None:
+    """What the library promises of every running gait, beyond verify's own pass/fail."""
+    assert check.ok, (check.name, check.failures)
+    assert check.metrics["mujoco_residual"] < 1e-3  # of the torque scale
+    assert check.metrics["periodicity"] < 1e-5
+    assert check.metrics["flight_time"] >= 0.02 and check.metrics["flight_min_height"] > 0
+    assert check.metrics["flight_com_velocity_error"] < 0.05
+    assert check.metrics["flight_angular_momentum_drift"] < 0.2
+    for name, limit in POSTURE_LIMITS.items():
+        assert np.abs(gait.outputs[:, output_names.index(name)]).max() <= limit + 1e-6, name
 
 
 @pytest.mark.slow
@@ -36,3 +62,37 @@ def test_g1_standing_pose_solves_and_verifies_with_mujoco(tmp_path: Path):
     assert np.abs(gait.v).max() < 1e-3  # standing still
     assert np.all(gait.contact_wrench[:, :, 2] > 0.2 * robot.mass * 9.81)  # both feet carry weight
     assert 0.6 < gait.q[0, 2] < 0.8  # pelvis height of a standing G1
+
+
+@pytest.mark.slow
+def test_g1_running_gait_solves_from_scratch_and_verifies(tmp_path: Path, g1):
+    """The cold start of the library (relaxed problem, fitted curves, full problem) at its fastest speed."""
+    from hybridopt.gaitlib import GaitLibrary
+
+    robot, config, tr = build(RUN)
+    speed = config.speeds[0]
+    report = solve_library(tr, [speed], config.ipopt, log=io.StringIO())
+    path = tmp_path / "run.h5"
+    write_library(path, library_header(robot, config), report.gaits)
+    library = GaitLibrary.open(path)
+    gait = library.gait(library.names[0])
+    check = check_gait(robot, config, gait, mujoco_model=_mujoco(robot))
+    _assert_running(check, gait, library.header.output_names)
+    assert gait.step_length / gait.step_duration == pytest.approx(speed, abs=1e-8)
+
+
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="library/g1_run.h5 not built")
+def test_shipped_g1_library_verifies_with_mujoco():
+    """Every gait of the shipped library and its standing pose pass MuJoCo's inverse dynamics and the checks the
+    library promises (flight, ballistic flight, posture, periodicity)."""
+    checks, library = verify_library(SHIPPED)
+    assert library.header.problem_yaml == RUN.read_text()  # produced by robots/g1/run.yaml as it is
+    assert len(library.names) == 20 and library.standing is not None
+    speeds = sorted(library.gait(n).speed for n in library.names)
+    np.testing.assert_allclose(speeds, np.round(np.arange(1.1, 3.01, 0.1), 1))
+    names = library.header.output_names
+    for check in checks:
+        if check.name == "standing":
+            assert check.ok and check.metrics["mujoco_residual"] < 1e-3, check.failures
+            continue
+        _assert_running(check, library.gait(check.name), names)

@@ -41,6 +41,19 @@ CASES = {
     ),
     "speeds not numbers": (lambda d: d.update(speeds=["fast"]), "speeds", "list of numbers"),
     "negative cost": (lambda d: d.update(costs={"torque": -1.0}), "costs", "non-negative"),
+    "fitted output unknown": (
+        lambda d: d["domains"][1].update(fitted_outputs=["com_z"]),
+        "domains[1].fitted_outputs",
+        "'com_z' is not an output name",
+    ),
+    "fitted outputs not names": (
+        lambda d: d["domains"][1].update(fitted_outputs=[3]),
+        "domains[1].fitted_outputs",
+        "list of output names",
+    ),
+    "bad warm start": (lambda d: d.update(warm_start="dual"), "warm_start", "expected one of primal, multipliers"),
+    "negative ground margin": (lambda d: d.update(ground_margin=-0.01), "ground_margin", "expected >= 0"),
+    "empty joint bounds": (lambda d: d.update(joint_bounds={"left_knee": [0.5, 0.2]}), "joint_bounds.left_knee", "<"),
 }
 
 ROBOT_CASES = {
@@ -56,6 +69,16 @@ ROBOT_CASES = {
         "unknown",
     ),
     "unknown stance": (lambda d: d.update(stance="tail"), "stance", "unknown contact"),
+    "joint bounds of an unknown joint": (
+        lambda d: d.update(joint_bounds={"tail": [0.0, 1.0]}),
+        "joint_bounds.tail",
+        "unknown actuated joint",
+    ),
+    "joint bounds beyond the robot's limits": (
+        lambda d: d.update(joint_bounds={"left_knee": [-10.0, 1.0]}),
+        "joint_bounds.left_knee",
+        "inside the robot's limits",
+    ),
     "unknown guess joint": (lambda d: d["guess"]["pose"].update(tail=0.1), "guess.pose.tail", "unknown joint"),
 }
 

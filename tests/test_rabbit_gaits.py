@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+import yaml
 
+from hybridopt.bezier import bernstein_basis, bezier_fit
 from hybridopt.gaitlib import GaitLibrary
 from hybridopt.hybrid import plastic_impact_velocity
 from hybridopt.solve.library import solve_problem
@@ -187,3 +189,44 @@ def test_verify_flags_a_joint_resting_on_its_limit(walk_library: Path, rabbit):
     assert any(
         "left_knee on the limit through single_support" in f for f in check_gait(rabbit, problem, pinned).failures
     )
+
+
+def test_fitted_outputs_store_the_least_squares_curve_of_the_motion(tmp_path: Path):
+    """An output the actuators cannot steer (here the COM height, beyond RABBIT's four actuated joints) is fitted,
+    not imposed: the stored curve is the least-squares fit of the measured motion and verify reports its error."""
+    data = yaml.safe_load(RUN.read_text())
+    data["robot"] = str(RUN.parent / "robot.yaml")
+    data["outputs"]["list"].append({"name": "com_z", "kind": "com", "axis": "z"})
+    for domain in data["domains"]:
+        domain["fitted_outputs"] = ["com_z"]
+    problem = tmp_path / "run_com.yaml"
+    problem.write_text(yaml.safe_dump(data))
+    out = tmp_path / "run_com.h5"
+    solve_problem(problem, out, speeds=[1.4], log=io.StringIO())
+    checks, library = verify_library(out)
+    assert checks[0].ok, checks[0].failures
+    assert checks[0].metrics["bezier_fit"] < 1e-6  # the four imposed outputs
+    g = library.gait(library.names[0]).data
+    for d in range(len(g.domains)):
+        nodes = np.flatnonzero(g.domain_index == d)
+        s = np.linspace(0.0, 1.0, len(nodes))
+        least_squares = bezier_fit(s, g.outputs[nodes, -1:], 5)[0]
+        np.testing.assert_allclose(g.bezier[d][-1], least_squares, atol=1e-8)
+        # a COM height is not a quintic of the phase: fitted, not imposed, so the curve misses the nodes a little
+        assert np.abs(g.outputs[nodes, -1] - bernstein_basis(s, 5) @ least_squares).max() > 1e-9
+    assert 1e-9 < checks[0].metrics["fitted_curve_error"] < 5e-3
+
+
+def test_multiplier_warm_start_continues_the_family_in_few_iterations(tmp_path: Path):
+    """``warm_start: multipliers``: each gait starts from its neighbour's point and multipliers, IPOPT warm."""
+    data = yaml.safe_load(RUN.read_text())
+    data["robot"] = str(RUN.parent / "robot.yaml")
+    data["warm_start"] = "multipliers"
+    problem = tmp_path / "run_warm.yaml"
+    problem.write_text(yaml.safe_dump(data))
+    out = tmp_path / "run_warm.h5"
+    _, report = solve_problem(problem, out, speeds=[1.4, 1.5, 1.6], log=io.StringIO())
+    checks, _ = verify_library(out)
+    assert all(c.ok for c in checks), [c.failures for c in checks]
+    cold, *warm = report.iterations
+    assert max(warm) < cold, report.iterations

@@ -15,6 +15,9 @@ class Domain:
     intervals: int
     duration: tuple[float, float]
     integrator: str | None = None  # None: the problem's default
+    # outputs whose curve is fitted to this domain's motion rather than imposed on it: those the actuators cannot
+    # steer here, e.g. the COM and base orientation in flight, which momentum conservation already determines
+    fitted_outputs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.intervals < 1:

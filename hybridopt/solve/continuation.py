@@ -1,7 +1,8 @@
 """Warm-started continuation over speed: one NLP build, each gait starts from its neighbour's solution.
 
-The first speed is solved from the initial-guess builder; every next speed starts from the previous solution
-(primal only: on the RABBIT library a plain primal warm start beat IPOPT's multiplier warm start). The cost and
+The first speed is solved from the initial-guess builder; every next speed starts from the previous solution:
+its primal point (the default: on the RABBIT library a plain primal warm start beat IPOPT's multiplier warm start),
+or with ``warm_start: multipliers`` its multipliers too, IPOPT started warm (what the G1 library needs). The cost and
 step length of the family are watched, because continuation can jump to another local optimum.
 """
 
@@ -29,6 +30,7 @@ class ContinuationReport:
     solve_times_s: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
     wall_time_s: float = 0.0
+    cold_start_s: float = 0.0  # building the first gait's initial guess (for a relaxed start: its own build + solve)
     n_variables: int = 0
     n_constraints: int = 0
 
@@ -81,10 +83,24 @@ def solve_library(
         def guess(tr: GaitTranscription, speed: float) -> np.ndarray:
             return relaxed_guess(tr, speed, ipopt, log)
 
+    multipliers = tr.config.warm_start == "multipliers"
     previous: SolveResult | None = None
     for speed in speeds:
-        x0 = guess(tr, speed) if previous is None else previous.x
-        result = solver.solve(x0, np.array([speed]), raise_on_failure=False)
+        if previous is None:
+            guess_start = time.perf_counter()
+            x0 = guess(tr, speed)
+            report.cold_start_s = time.perf_counter() - guess_start
+        else:
+            x0 = previous.x
+        if previous is not None and multipliers:
+            result = solver.solve(x0, np.array([speed]), previous.lam_x, previous.lam_g, raise_on_failure=False)
+            if not result.converged:  # the neighbour's multipliers misled IPOPT: its point alone, started cold
+                retry = solver.solve(x0, np.array([speed]), raise_on_failure=False)
+                retry.solve_time_s += result.solve_time_s
+                retry.iterations += result.iterations
+                result = retry
+        else:
+            result = solver.solve(x0, np.array([speed]), raise_on_failure=False)
         if not result.converged and previous is not None:
             # a failed warm start: retry from the independent initial guess before giving up
             retry = solver.solve(guess(tr, speed), np.array([speed]), raise_on_failure=False)

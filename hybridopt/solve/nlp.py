@@ -27,6 +27,17 @@ DEFAULT_IPOPT: dict[str, Any] = {
     "sb": "yes",
 }
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+# Starting from a neighbouring solution and its multipliers: a small barrier parameter and small pushes off the
+# bounds keep IPOPT near the given point instead of re-centring it (what a cold start must do)
+WARM_START_IPOPT: dict[str, Any] = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-5,
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+}
 
 
 class SolveError(HybridoptError, RuntimeError):
@@ -61,16 +72,37 @@ class SolveResult:
 
 
 class NLPSolver:
-    """One IPOPT instance for a transcription: build once, solve for many parameter values."""
+    """IPOPT for a transcription: build once, solve for many parameter values.
+
+    The expensive part of a build is the symbolic derivatives (objective gradient, constraint Jacobian, Hessian of
+    the Lagrangian); they are made once here and shared by every IPOPT instance, so a second instance with other
+    options (the warm start's) costs nothing to create.
+    """
 
     def __init__(self, nlp: NLPBuilder, ipopt: dict[str, Any] | None = None):
         self.nlp = nlp
-        options = {**DEFAULT_IPOPT, **(ipopt or {})}
+        self.options = {**DEFAULT_IPOPT, **(ipopt or {})}
         start = time.perf_counter()
-        self.solver = ca.nlpsol("gait", "ipopt", nlp.problem(), {"ipopt": options, "print_time": False})
+        self._derivatives = _derivative_functions(nlp.problem())
+        self.solver = self._instance(self.options)
         self.build_time_s = time.perf_counter() - start
+        self._warm: ca.Function | None = None
         self.bounds = nlp.bounds()
         self._g = ca.Function("g", [nlp.problem()["x"], nlp.problem()["p"]], [nlp.problem()["g"]])
+
+    def _instance(self, options: dict[str, Any]) -> ca.Function:
+        return ca.nlpsol(
+            "gait",
+            "ipopt",
+            self._derivatives["nlp"],
+            {
+                "ipopt": options,
+                "print_time": False,
+                "grad_f": self._derivatives["grad_f"],
+                "jac_g": self._derivatives["jac_g"],
+                "hess_lag": self._derivatives["hess_lag"],
+            },
+        )
 
     def solve(
         self,
@@ -80,13 +112,18 @@ class NLPSolver:
         lam_g0: np.ndarray | None = None,
         raise_on_failure: bool = True,
     ) -> SolveResult:
+        """With multipliers, IPOPT starts warm (:data:`WARM_START_IPOPT` on top of this solver's options)."""
         args: dict[str, Any] = {"x0": x0, "p": p, **self.bounds}
+        solver = self.solver
         if lam_x0 is not None and lam_g0 is not None:
             args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
+            if self._warm is None:
+                self._warm = self._instance({**self.options, **WARM_START_IPOPT})
+            solver = self._warm
         start = time.perf_counter()
-        out = self.solver(**args)
+        out = solver(**args)
         elapsed = time.perf_counter() - start
-        stats = self.solver.stats()
+        stats = solver.stats()
         x = np.array(out["x"]).ravel()
         status = "NaN in solution" if not np.all(np.isfinite(x)) else stats["return_status"]
         g = np.array(self._g(x, p)).ravel()
@@ -108,3 +145,18 @@ class NLPSolver:
                 f"IPOPT: {status} after {result.iterations} iterations; most violated:\n{result.diagnostic()}", result
             )
         return result
+
+
+def _derivative_functions(problem: dict[str, ca.SX]) -> dict[str, ca.Function]:
+    """The functions IPOPT evaluates, in the signatures casadi's nlpsol expects (upper triangle of the Hessian)."""
+    x, p, f, g = problem["x"], problem["p"], problem["f"], problem["g"]
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
+    hessian = ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])
+    return {
+        "nlp": ca.Function("nlp", [x, p], [f, g], ["x", "p"], ["f", "g"]),
+        "grad_f": ca.Function("nlp_grad_f", [x, p], [f, ca.gradient(f, x)], ["x", "p"], ["f", "grad_f_x"]),
+        "jac_g": ca.Function("nlp_jac_g", [x, p], [g, ca.jacobian(g, x)], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function(
+            "nlp_hess_l", [x, p, lam_f, lam_g], [hessian], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]
+        ),
+    }

@@ -1,7 +1,8 @@
 """Named cost terms: each is ∫ (a squared per-node quantity) dt over a domain, by the trapezoid rule.
 
 A term is a small function of (domain variables, node, context) so adding one means adding one entry to
-:data:`INTEGRANDS` (and its name to ``hybridopt.config.COST_TERMS``).
+:data:`INTEGRANDS` (and its name to ``hybridopt.config.COST_TERMS``). Terms of a transition rather than a domain
+(:data:`TRANSITION_TERMS`) are added where the transition is built.
 """
 
 from __future__ import annotations
@@ -63,6 +64,11 @@ INTEGRANDS: dict[str, Callable[[DomainVariables, int, CostContext], ca.SX]] = {
 }
 
 
+# Σ‖Λ‖² over the impulses of every impact (N² s²): a plastic impact is free of torque, so without a price on it an
+# optimizer may let the landing impulse do the work of the stance leg (reverse the COM's vertical velocity)
+TRANSITION_TERMS = ("impact_impulse",)
+
+
 def trapezoid_weights(intervals: int) -> np.ndarray:
     w = np.ones(intervals + 1)
     w[0] = w[-1] = 0.5
@@ -74,7 +80,7 @@ def add_domain_costs(nlp: NLPBuilder, dv: DomainVariables, weights: dict[str, fl
     w = trapezoid_weights(d.intervals)
     h = dv.T / d.intervals
     for name, weight in weights.items():
-        if weight == 0:
+        if weight == 0 or name in TRANSITION_TERMS:
             continue
         integrand = INTEGRANDS[name]
         total = sum(float(w[k]) * integrand(dv, k, ctx) for k in range(d.nodes))

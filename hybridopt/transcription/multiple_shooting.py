@@ -6,6 +6,8 @@ Per domain and node: q, v, a, τ and the wrench λ of every held contact. Constr
 - ``integration``: trapezoidal collocation or semi-implicit Euler between nodes (see :meth:`_integration`),
   h = T_d / intervals with the duration T_d a decision variable;
 - ``hold[c]``: held contacts keep the placement they had at the domain's start;
+- ``ground_clearance[c]``: free contacts above the ground (by ``ground_margin`` where they neither leave nor reach
+  it);
 - ``friction[c]``, ``center_of_pressure[c]``, ``torsional_friction[c]``; the normal force ≥ 0 is a bound;
 - ``outputs`` / ``output_rates``: y(q_k) = B(α_d, s_k) at every node, ẏ = B'(α_d, 0)/T_d at the domain start
   only (rates elsewhere would over-constrain the collocated joints);
@@ -62,9 +64,9 @@ class GaitTranscription:
 
     def __init__(self, robot: Robot, config: ProblemConfig, virtual_constraints: bool = True):
         """``virtual_constraints=False`` builds the same NLP (same variables, so solutions transfer) without the
-        Bézier equalities (the curve coefficients fixed at 0; output bounds and lateral spacing stay): a much
-        easier problem — a dynamically feasible periodic motion of the right shape — whose solution, with curves
-        fitted to it, starts the full one (see ``initial_guess.relaxed_guess``)."""
+        Bézier equalities (output bounds and lateral spacing stay): a much easier problem — a dynamically feasible
+        periodic motion of the right shape — whose solution, with curves fitted to it, starts the full one (see
+        ``initial_guess.relaxed_guess``); the curve coefficients are fixed at 0 there."""
         self.robot = robot
         self.config = config
         self.virtual_constraints = virtual_constraints
@@ -89,6 +91,9 @@ class GaitTranscription:
         n = domain.nodes
         name = f"{i}_{domain.name}"
         q_lo, q_hi = robot.q_lower.copy(), robot.q_upper.copy()
+        for joint, (lo, hi) in self.config.joint_bounds.items():
+            iq = robot.model.idx_qs[robot.model.getJointId(joint)]
+            q_lo[iq], q_hi[iq] = lo, hi
         unbounded = (np.abs(q_lo) > 1e10) | (np.abs(q_hi) > 1e10)
         if robot.free_flyer:
             unbounded[:7] = True  # never bound quaternion components (w = 1 would sit on the bound)
@@ -218,7 +223,13 @@ class GaitTranscription:
                     else n
                 )
                 for k in range(1, last):
-                    nlp.constrain(f"ground_clearance[{c}]", f"{label}[{k}]", outs[k]["heights"][sl], lb=0.0, ub=np.inf)
+                    nlp.constrain(
+                        f"ground_clearance[{c}]",
+                        f"{label}[{k}]",
+                        outs[k]["heights"][sl],
+                        lb=cfg.ground_margin if k < n - 1 else 0.0,
+                        ub=np.inf,
+                    )
 
             # the reference point of position outputs: the stance contact, or its last location in flight
             if stance in d.contacts:
@@ -237,17 +248,12 @@ class GaitTranscription:
                 # outputs of a held contact's frame are constant in this domain; collocating them would repeat
                 # the hold constraint (a rank-deficient Jacobian), so their curve is pinned to the node-0 value
                 held = np.array([self._output_is_held(o, d) for o in cfg.outputs])
-                free = np.flatnonzero(~held)
                 ys = [self.y_fn(dv.Q[:, k], p_ref_last) for k in range(n)]
                 for k in range(n):
-                    self._output_bounds(label, k, ys[k])
-            if self.n_out and self.virtual_constraints:
-                for k in range(n):
-                    nlp.constrain("outputs", f"{label}[{k}]", ys[k][free] - dv.ALPHA[free, :] @ ca.DM(basis[k]))
-                for i in np.flatnonzero(held):
-                    nlp.constrain("held_outputs", f"{label}[{cfg.outputs[i].name}]", dv.ALPHA[i, :].T - ys[0][i])
-                ydot = self.ydot_fn(dv.Q[:, 0], dv.V[:, 0], p_ref_last)
-                nlp.constrain("output_rates", f"{label}[0]", ydot[free] * dv.T - dv.ALPHA[free, :] @ ca.DM(dbasis[0]))
+                    # a held output is constant: bounding it at every node would repeat one active row n times
+                    self._output_bounds(label, k, ys[k], skip=held if k > 0 else None)
+            if self.n_out:
+                self._virtual_constraints(dv, label, ys, held, basis, dbasis, p_ref_last)
             self._lateral_spacing(label, outs, p_ref_last, d)
 
             self._costs(dv)
@@ -271,6 +277,30 @@ class GaitTranscription:
         total = sum(dv.T for dv in self.domains)
         nlp.constrain("speed", "step", self.step_length - self.speed * total)
         self._clearance()
+
+    def _virtual_constraints(self, dv, label, ys, held, basis, dbasis, p_ref) -> None:
+        """y(q_k) = B(α, s_k) at every node and ẏ = B'(α, 0)/T at the domain start (not for the relaxed problem)."""
+        cfg, d, n = self.config, dv.domain, dv.domain.nodes
+        # outputs the actuators cannot steer in this domain (in flight the COM: its decoupling-matrix rows are
+        # zero; and, nearly, the base orientation) follow from the dynamics: imposing a curve on them at every node
+        # repeats the dynamics (a near-singular Jacobian), so their curve is the least-squares fit to the motion
+        # (normal equations), which the library stores like any other
+        fitted = np.array([o.name in d.fitted_outputs for o in cfg.outputs]) & ~held
+        imposed = np.flatnonzero(~held & ~fitted)
+        rows: list[tuple[str, str, ca.SX]] = []
+        for k in range(n):
+            rows.append(("outputs", f"{label}[{k}]", ys[k][imposed] - dv.ALPHA[imposed, :] @ ca.DM(basis[k])))
+        for i in np.flatnonzero(held):
+            rows.append(("held_outputs", f"{label}[{cfg.outputs[i].name}]", dv.ALPHA[i, :].T - ys[0][i]))
+        for i in np.flatnonzero(fitted):
+            y_i = ca.vertcat(*[ys[k][i] for k in range(n)])
+            normal = ca.DM(basis.T) @ (y_i - ca.DM(basis) @ dv.ALPHA[i, :].T)
+            rows.append(("fitted_outputs", f"{label}[{cfg.outputs[i].name}]", normal))
+        ydot = self.ydot_fn(dv.Q[:, 0], dv.V[:, 0], p_ref)
+        rows.append(("output_rates", f"{label}[0]", ydot[imposed] * dv.T - dv.ALPHA[imposed, :] @ ca.DM(dbasis[0])))
+        if self.virtual_constraints:
+            for group, row_label, expr in rows:
+                self.nlp.constrain(group, row_label, expr)
 
     def _integration(self, dv: DomainVariables, h: ca.SX, label: str) -> None:
         """Collocation between consecutive nodes.
@@ -299,9 +329,9 @@ class GaitTranscription:
         held_frames = {self.contact_models[c].frame for c in domain.contacts}
         return out.kind in ("frame_position", "frame_rpy") and out.frame in held_frames
 
-    def _output_bounds(self, label: str, k: int, y: ca.SX) -> None:
+    def _output_bounds(self, label: str, k: int, y: ca.SX, skip: np.ndarray | None = None) -> None:
         for i, out in enumerate(self.config.outputs):
-            if out.name in self.config.output_bounds:
+            if out.name in self.config.output_bounds and (skip is None or not skip[i]):
                 lo, hi = self.config.output_bounds[out.name]
                 self.nlp.constrain(f"output_bounds[{out.name}]", f"{label}[{k}]", y[i], lb=lo, ub=hi)
 
@@ -377,6 +407,9 @@ class GaitTranscription:
             nlp.constrain("impact_velocity", f"{label}[{c}]", m.velocity(sym, kin_plus))
             for wc in m.wrench_constraints(impulses[c], pyramid=self.config.friction_model == "pyramid"):
                 nlp.constrain(f"impulse_{wc.kind}[{c}]", label, wc.expr, lb=-np.inf, ub=0.0)
+        weight = self.config.costs.get("impact_impulse", 0.0)
+        if weight > 0:
+            nlp.minimize("impact_impulse", weight * sum(ca.sumsqr(p) for p in impulses.values()))
         # rnea with v = 0 and no gravity is M·Δv − Σ JᵀΛ (armature included, as in pin.crba)
         nlp.constrain("impact", label, sym.rnea(q, ca.SX.zeros(robot.nv), v_plus - v_minus, fext=fext, kin=kin_dv))
         # contacts held before the impact but released by it must move away from the ground afterwards

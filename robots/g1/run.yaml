@@ -10,12 +10,15 @@ domains:
     contacts: [left_foot]
     intervals: 16
     integrator: semi_implicit_euler
-    duration: [0.12, 0.40]
+    duration: [0.15, 0.40]
     exit: {guard: liftoff, contact: left_foot, reset: identity}
   - name: flight
     contacts: []
     intervals: 20
     duration: [0.04, 0.20]
+    # momentum conservation sets the COM path and (nearly: only the waist and wrists could steer it) the pelvis
+    # orientation in flight; their curves are fitted to the motion, not imposed
+    fitted_outputs: [com_x, com_y, com_z, pelvis_roll, pelvis_pitch, pelvis_yaw]
     exit: {guard: touchdown, contact: right_foot, reset: impact}
 outputs:
   degree: 5
@@ -47,8 +50,10 @@ outputs:
     - {name: right_shoulder_roll, kind: joint, joint: right_shoulder_roll_joint}
     - {name: right_shoulder_yaw, kind: joint, joint: right_shoulder_yaw_joint}
     - {name: right_elbow, kind: joint, joint: right_elbow_joint}
-# the first (fastest) gait is started from a solve without virtual constraints, with curves fitted to it
+# the first (fastest) gait is started from a solve without virtual constraints, with curves fitted to it; every
+# slower gait from its neighbour's solution and multipliers
 cold_start: relaxed
+warm_start: multipliers
 friction: pyramid
 clearance: {contact: right_foot, min_height: 0.06}
 # keep it looking like running: an upright pelvis, feet that do not cross
@@ -56,6 +61,25 @@ output_bounds:
   pelvis_roll: [-0.2618, 0.2618]   # ±15°
   pelvis_pitch: [-0.3491, 0.3491]  # ±20°
   pelvis_yaw: [-0.2618, 0.2618]    # ±15°
+  # feet pointing forward and landing flat-ish, a torso that twists a little, arms that swing rather than flail
+  swing_foot_roll: [-0.3, 0.3]
+  swing_foot_yaw: [-0.3, 0.3]
+  stance_foot_roll: [-0.3, 0.3]
+  stance_foot_yaw: [-0.3, 0.3]
+  waist_yaw: [-0.5, 0.5]
+  left_shoulder_pitch: [-1.0, 1.0]
+  right_shoulder_pitch: [-1.0, 1.0]
+  left_shoulder_roll: [0.0, 0.6]
+  right_shoulder_roll: [-0.6, 0.0]
+  left_shoulder_yaw: [-0.5, 0.5]
+  right_shoulder_yaw: [-0.5, 0.5]
+  left_elbow: [0.0, 1.8]
+  right_elbow: [0.0, 1.8]
+# bent knees: a straight knee is a kinematic singularity of the foot outputs (the foot cannot move along the leg),
+# where the virtual constraints lose rank and IPOPT stalls; runners do not lock their knees either
+joint_bounds:
+  left_knee_joint: [0.2, 2.8]
+  right_knee_joint: [0.2, 2.8]
 lateral_spacing: {contact: right_foot, min: 0.12, side: left}
 costs: {torque: 1.0, posture: 10.0, joint_velocity: 0.1}   # posture and rates regularize the wrists and other near-free joints
 speeds: [3.0, 2.9, 2.8, 2.7, 2.6, 2.5, 2.4, 2.3, 2.2, 2.1, 2.0, 1.9, 1.8, 1.7, 1.6, 1.5, 1.4, 1.3, 1.2, 1.1]
