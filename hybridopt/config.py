@@ -85,7 +85,7 @@ class ProblemConfig:
     output_path: Path | None = None
     integrator: str = "trapezoidal"
     warm_start: str = "primal"  # or "multipliers": continuation passes the neighbour's multipliers, IPOPT warm
-    cold_start: str = "direct"  # or "relaxed": solve without virtual constraints first (hybridopt.solve.initial_guess)
+    cold_start: str = "direct"  # or "relaxed" / "homotopy": see COLD_STARTS
     ground_margin: float = 0.0  # m: free contacts' least height at the nodes between leaving and reaching the ground
     standing_file: Path | None = None  # a problem whose single gait is stored as the library's standing pose
     text: str = ""
@@ -174,10 +174,15 @@ def _integrator(root: Section) -> str:
     return value
 
 
+# direct: the initial guess; relaxed: solve without virtual constraints, fit the curves, then the full problem;
+# homotopy: like relaxed, then walk onto the curves in steps (hybridopt.solve.continuation.homotopy_solve)
+COLD_STARTS = ("direct", "relaxed", "homotopy")
+
+
 def _cold_start(root: Section) -> str:
     value = root.get("cold_start", str, "direct")
-    if value not in ("direct", "relaxed"):
-        raise root.error("cold_start", f"expected 'direct' or 'relaxed', got {value!r}")
+    if value not in COLD_STARTS:
+        raise root.error("cold_start", f"expected one of {', '.join(COLD_STARTS)}, got {value!r}")
     return value
 
 

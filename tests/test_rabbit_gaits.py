@@ -168,8 +168,36 @@ def test_relaxed_start_then_full_problem_converges(rabbit):
     x0 = relaxed_guess(tr, 1.6)
     alpha = tr.nlp.value(x0, f"{tr.domains[0].prefix()}.alpha")
     assert np.abs(alpha).max() > 0.1  # the curves were fitted to the relaxed motion, not left at zero
-    result = NLPSolver(tr.nlp, config.ipopt).solve(x0, np.array([1.6]))
+    result = NLPSolver(tr.nlp, config.ipopt).solve(x0, tr.parameters(1.6))
     assert result.converged and result.max_violation < 1e-8
+
+
+def test_homotopy_walks_a_relaxed_start_onto_the_curves(rabbit):
+    """θ = 0 with the start's residuals as offsets: the start satisfies every virtual-constraint row; the walk ends
+    on the problem itself (θ = 1), converged."""
+    import casadi as ca
+
+    from hybridopt.solve.continuation import homotopy_solve
+    from hybridopt.solve.initial_guess import relaxed_guess
+    from hybridopt.solve.library import build
+    from hybridopt.solve.nlp import NLPSolver
+
+    _, config, tr = build(RUN)
+    x0 = relaxed_guess(tr, 1.6)
+    offsets = tr.homotopy_offsets(x0, 1.6)
+    assert max(np.abs(v).max() for v in offsets.values()) > 1e-3  # the start misses the curves
+    problem = tr.nlp.problem()
+    g = ca.Function("g", [problem["x"], problem["p"]], [problem["g"]])
+    at_zero = np.array(g(x0, tr.parameters(1.6, 0.0, offsets))).ravel()
+    for _, first, size in tr.homotopy_rows:
+        np.testing.assert_allclose(at_zero[first : first + size], 0.0, atol=1e-12)
+    log = io.StringIO()
+    result = homotopy_solve(NLPSolver(tr.nlp, config.ipopt), tr, x0, 1.6, log)
+    assert result.converged and result.max_violation < 1e-8, log.getvalue()
+    assert log.getvalue().count("homotopy θ") == 3
+    final = np.array(g(result.x, tr.parameters(1.6))).ravel()
+    for _, first, size in tr.homotopy_rows:
+        assert np.abs(final[first : first + size]).max() < 1e-8
 
 
 def test_verify_flags_a_joint_resting_on_its_limit(walk_library: Path, rabbit):

@@ -54,6 +54,43 @@ def _row(speed: float, result: SolveResult, gait: GaitData | None) -> str:
     )
 
 
+HOMOTOPY_STEPS = (0.0, 0.5, 1.0)
+
+
+def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
+    second.solve_time_s += first.solve_time_s
+    second.iterations += first.iterations
+    return second
+
+
+def homotopy_solve(
+    solver: NLPSolver, tr: GaitTranscription, x0: np.ndarray, speed: float, log: TextIO | None = None
+) -> SolveResult:
+    """Walk a start that misses the virtual constraints onto them: rows residual − (1 − θ)·r₀ with r₀ the start's
+    residuals, θ = 0 → 1 (:data:`HOMOTOPY_STEPS`), each step warm-started with the last one's multipliers. One jump
+    from a relaxed motion onto the curves can be a long way; the steps keep each solve near a solution. The start
+    should satisfy everything else (a converged relaxed solve): from an infeasible one, θ = 0 is a cold solve of
+    its own."""
+    offsets = tr.homotopy_offsets(x0, speed)
+    total: SolveResult | None = None
+    x, lam_x, lam_g = x0, None, None
+    for theta in HOMOTOPY_STEPS:
+        result = solver.solve(x, tr.parameters(speed, theta, offsets), lam_x, lam_g, raise_on_failure=False)
+        if log:
+            print(
+                f"  homotopy θ = {theta:.2f}: {result.status}, {result.iterations} iterations, "
+                f"{result.solve_time_s:.1f} s",
+                file=log,
+                flush=True,
+            )
+        total = result if total is None else _accumulate(total, result)
+        if not result.converged:
+            return total
+        x, lam_x, lam_g = result.x, result.lam_x, result.lam_g
+    assert total is not None
+    return total
+
+
 def solve_library(
     tr: GaitTranscription,
     speeds: list[float],
@@ -78,35 +115,34 @@ def solve_library(
             file=log,
         )
         print(HEADER, file=log)
-    if tr.config.cold_start == "relaxed" and guess is initial_guess:
+    if tr.config.cold_start in ("relaxed", "homotopy") and guess is initial_guess:
 
         def guess(tr: GaitTranscription, speed: float) -> np.ndarray:
             return relaxed_guess(tr, speed, ipopt, log)
 
+    def cold(speed: float) -> SolveResult:
+        x0 = guess(tr, speed)
+        if tr.config.cold_start == "homotopy":
+            return homotopy_solve(solver, tr, x0, speed, log)
+        return solver.solve(x0, tr.parameters(speed), raise_on_failure=False)
+
     multipliers = tr.config.warm_start == "multipliers"
     previous: SolveResult | None = None
     for speed in speeds:
+        p = tr.parameters(speed)
         if previous is None:
             guess_start = time.perf_counter()
-            x0 = guess(tr, speed)
-            report.cold_start_s = time.perf_counter() - guess_start
-        else:
-            x0 = previous.x
-        if previous is not None and multipliers:
-            result = solver.solve(x0, np.array([speed]), previous.lam_x, previous.lam_g, raise_on_failure=False)
+            result = cold(speed)
+            report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
+        elif multipliers:
+            result = solver.solve(previous.x, p, previous.lam_x, previous.lam_g, raise_on_failure=False)
             if not result.converged:  # the neighbour's multipliers misled IPOPT: its point alone, started cold
-                retry = solver.solve(x0, np.array([speed]), raise_on_failure=False)
-                retry.solve_time_s += result.solve_time_s
-                retry.iterations += result.iterations
-                result = retry
+                result = _accumulate(result, solver.solve(previous.x, p, raise_on_failure=False))
         else:
-            result = solver.solve(x0, np.array([speed]), raise_on_failure=False)
+            result = solver.solve(previous.x, p, raise_on_failure=False)
         if not result.converged and previous is not None:
             # a failed warm start: retry from the independent initial guess before giving up
-            retry = solver.solve(guess(tr, speed), np.array([speed]), raise_on_failure=False)
-            retry.solve_time_s += result.solve_time_s
-            retry.iterations += result.iterations
-            result = retry
+            result = _accumulate(result, cold(speed))
         gait = extract_gait(tr, result, speed) if result.converged else None
         if log:
             print(_row(speed, result, gait), file=log, flush=True)

@@ -193,7 +193,7 @@ def relaxed_guess(tr: GaitTranscription, speed: float, ipopt: dict | None = None
     relaxed = GaitTranscription(tr.robot, tr.config, virtual_constraints=False)
     # the relaxed solution is only a start: a bounded effort, and an unconverged but feasible result still helps
     solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), "max_iter": 400})
-    result = solver.solve(initial_guess(relaxed, speed), np.array([speed]), raise_on_failure=False)
+    result = solver.solve(initial_guess(relaxed, speed), relaxed.parameters(speed), raise_on_failure=False)
     if log:
         print(
             f"  relaxed start (no virtual constraints): {result.status}, {result.iterations} iterations, "

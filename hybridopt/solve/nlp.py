@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -83,7 +84,7 @@ class NLPSolver:
         self.nlp = nlp
         self.options = {**DEFAULT_IPOPT, **(ipopt or {})}
         start = time.perf_counter()
-        self._derivatives = _derivative_functions(nlp.problem())
+        self._derivatives = _derivative_functions(nlp)
         self.solver = self._instance(self.options)
         self.build_time_s = time.perf_counter() - start
         self._warm: ca.Function | None = None
@@ -147,15 +148,34 @@ class NLPSolver:
         return result
 
 
-def _derivative_functions(problem: dict[str, ca.SX]) -> dict[str, ca.Function]:
-    """The functions IPOPT evaluates, in the signatures casadi's nlpsol expects (upper triangle of the Hessian)."""
+JACOBIAN_BLOCK_ROWS = 100
+
+
+def _derivative_functions(nlp: NLPBuilder) -> dict[str, ca.Function]:
+    """The functions IPOPT evaluates, in the signatures casadi's nlpsol expects (upper triangle of the Hessian).
+
+    The constraint Jacobian is differentiated in blocks of about :data:`JACOBIAN_BLOCK_ROWS` rows (whole
+    constraint groups at a node): each block's graph is small, while one Jacobian of the whole graph sweeps all of
+    it for every colour (G1 running: 5.7 s instead of 38 s, and fewer instructions to evaluate). The Hessian gains
+    nothing from blocks and is taken whole.
+    """
+    problem = nlp.problem()
     x, p, f, g = problem["x"], problem["p"], problem["f"], problem["g"]
+    edges = [0]
+    for r in nlp.rows:
+        if r.offset + r.size - edges[-1] > JACOBIAN_BLOCK_ROWS:
+            edges.append(r.offset + r.size)
+    if edges[-1] != g.shape[0]:
+        edges.append(g.shape[0])
+    jacobian = ca.vertcat(*[ca.jacobian(g[a:b], x) for a, b in itertools.pairwise(edges)])
+    if jacobian.shape != (g.shape[0], x.shape[0]):  # no constraints
+        jacobian = ca.jacobian(g, x)
     lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
     hessian = ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])
     return {
         "nlp": ca.Function("nlp", [x, p], [f, g], ["x", "p"], ["f", "g"]),
         "grad_f": ca.Function("nlp_grad_f", [x, p], [f, ca.gradient(f, x)], ["x", "p"], ["f", "grad_f_x"]),
-        "jac_g": ca.Function("nlp_jac_g", [x, p], [g, ca.jacobian(g, x)], ["x", "p"], ["g", "jac_g_x"]),
+        "jac_g": ca.Function("nlp_jac_g", [x, p], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]),
         "hess_lag": ca.Function(
             "nlp_hess_l", [x, p, lam_f, lam_g], [hessian], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]
         ),

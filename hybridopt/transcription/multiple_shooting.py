@@ -13,7 +13,9 @@ Per domain and node: q, v, a, τ and the wrench λ of every held contact. Constr
   only (rates elsewhere would over-constrain the collocated joints);
 - ``guard[...]``, ``continuity``, ``impact``, ``impact_velocity``, ``periodicity``: the transitions, with the
   plastic impact M(v⁺ − v⁻) = J_cᵀΛ, J_c v⁺ = 0 through an impulse variable Λ, and x₀ = Mirror(Δ(x_N)) − L·eₓ;
-- ``speed``: step length L = speed · Σ T_d, with the speed an NLP parameter so one build serves a library.
+- ``speed``: step length L = speed · Σ T_d, with the speed an NLP parameter so one build serves a library;
+- parameters ``homotopy`` θ and one ``offset:…`` per virtual-constraint row range: the rows are
+  residual − (1 − θ)·offset, so a cold start can walk from a motion off the curves onto them.
 """
 
 from __future__ import annotations
@@ -73,6 +75,11 @@ class GaitTranscription:
         self.system = config.system
         self.nlp = NLPBuilder()
         self.speed = self.nlp.parameter("speed")
+        # homotopy of the virtual constraints: row = residual − (1 − θ)·offset, θ = 1 the problem itself; with the
+        # offsets set to a start's residuals, θ = 0 makes that start satisfy the curves, and raising θ pulls it onto
+        # them in steps (see hybridopt.solve.continuation)
+        self.homotopy = self.nlp.parameter("homotopy", 1, default=1.0)
+        self.homotopy_rows: list[tuple[str, int, int]] = []  # (offset parameter, first row, size)
         self.contact_models = {c.name: ContactModel(robot, c) for c in robot.contacts}
         self.n_out = len(config.outputs)
         self.degree = config.bezier_degree
@@ -300,7 +307,11 @@ class GaitTranscription:
         rows.append(("output_rates", f"{label}[0]", ydot[imposed] * dv.T - dv.ALPHA[imposed, :] @ ca.DM(dbasis[0])))
         if self.virtual_constraints:
             for group, row_label, expr in rows:
-                self.nlp.constrain(group, row_label, expr)
+                name = f"offset:{group}:{row_label}"
+                offset = self.nlp.parameter(name, expr.numel(), default=0.0)
+                first = self.nlp.n_constraints
+                self.nlp.constrain(group, row_label, expr - (1 - self.homotopy) * offset)
+                self.homotopy_rows.append((name, first, expr.numel()))
 
     def _integration(self, dv: DomainVariables, h: ca.SX, label: str) -> None:
         """Collocation between consecutive nodes.
@@ -455,6 +466,16 @@ class GaitTranscription:
             if "PX" in model.joints[jid].shortname():
                 return model.idx_qs[jid]
         raise ValueError(f"robot {self.robot.name!r}: no prismatic-x root joint to carry the step length")
+
+    def parameters(self, speed: float, homotopy: float = 1.0, offsets: dict[str, np.ndarray] | None = None):
+        """The NLP's parameter vector p for a solve at ``speed`` (the full problem unless a homotopy is given)."""
+        return self.nlp.parameter_vector(speed=speed, homotopy=homotopy, **(offsets or {}))
+
+    def homotopy_offsets(self, x: np.ndarray, speed: float) -> dict[str, np.ndarray]:
+        """The virtual-constraint residuals of ``x``: as offsets, they make x satisfy the curves at θ = 0."""
+        problem = self.nlp.problem()
+        g = np.array(ca.Function("g", [problem["x"], problem["p"]], [problem["g"]])(x, self.parameters(speed))).ravel()
+        return {name: g[first : first + size] for name, first, size in self.homotopy_rows}
 
     def reference_point(self, i: int) -> ca.SX:
         return self._reference_points[i]

@@ -41,6 +41,7 @@ class NLPBuilder:
     blocks: dict[str, Block] = field(default_factory=dict)
     p: list[ca.SX] = field(default_factory=list)
     param_blocks: dict[str, Block] = field(default_factory=dict)
+    param_defaults: dict[str, np.ndarray | None] = field(default_factory=dict)
     g: list[ca.SX] = field(default_factory=list)
     lbg: list[np.ndarray] = field(default_factory=list)
     ubg: list[np.ndarray] = field(default_factory=list)
@@ -68,12 +69,29 @@ class NLPBuilder:
         self._nx += size
         return sym
 
-    def parameter(self, name: str, size: int = 1) -> ca.SX:
+    def parameter(self, name: str, size: int = 1, default: float | None = None) -> ca.SX:
+        """A parameter of the NLP (fixed during a solve); one without a default must be given to every solve."""
+        if name in self.param_blocks:
+            raise KeyError(f"parameter {name!r} defined twice")
         sym = ca.SX.sym(name, size)
         self.param_blocks[name] = Block(name, self._np, (size, 1))
+        self.param_defaults[name] = None if default is None else np.full(size, float(default))
         self.p.append(sym)
         self._np += size
         return sym
+
+    def parameter_vector(self, **values) -> np.ndarray:
+        """The p of a solve: the given parameters by name, every other one at its default."""
+        unknown = set(values) - set(self.param_blocks)
+        if unknown:
+            raise KeyError(f"unknown parameters {sorted(unknown)} (have {sorted(self.param_blocks)[:5]}...)")
+        p = np.zeros(self._np)
+        for name, block in self.param_blocks.items():
+            value = values.get(name, self.param_defaults[name])
+            if value is None:
+                raise ValueError(f"parameter {name!r} has no default: give it")
+            p[block.offset : block.offset + block.size] = np.broadcast_to(np.asarray(value, float).ravel(), block.size)
+        return p
 
     def constrain(self, group: str, label: str, expr: ca.SX, lb=0.0, ub=0.0) -> None:
         """lb ≤ expr ≤ ub, recorded under ``group`` at ``label``."""
