@@ -258,3 +258,22 @@ def test_multiplier_warm_start_continues_the_family_in_few_iterations(tmp_path: 
     assert all(c.ok for c in checks), [c.failures for c in checks]
     cold, *warm = report.iterations
     assert max(warm) < cold, report.iterations
+
+
+def test_constraint_jacobian_in_row_blocks_equals_the_whole_one():
+    """The block-wise Jacobian (a faster build) is the same matrix as the Jacobian of the whole constraint vector."""
+    import casadi as ca
+
+    from hybridopt.solve.library import build
+    from hybridopt.solve.nlp import _constraint_jacobian
+
+    _, config, tr = build(RUN)
+    problem = tr.nlp.problem()
+    x, g = problem["x"], problem["g"]
+    whole = ca.Function("J", [x, problem["p"]], [_constraint_jacobian(tr.nlp, g, x, None)])
+    blocks = ca.Function("J", [x, problem["p"]], [_constraint_jacobian(tr.nlp, g, x, 50)])
+    rng = np.random.default_rng(0)
+    point, p = rng.normal(size=x.shape[0]), tr.parameters(1.6)
+    a, b = whole(point, p).full(), blocks(point, p).full()
+    assert np.abs(a).max() > 1.0
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)

@@ -148,28 +148,39 @@ class NLPSolver:
         return result
 
 
-JACOBIAN_BLOCK_ROWS = 100
+# None: one Jacobian of the whole constraint vector. A number: differentiate blocks of about that many rows (whole
+# groups at a node); each block's graph is small, while one Jacobian of the whole graph sweeps all of it for every
+# colour (G1 running: 5.7 s instead of 38 s with 100 rows, and fewer instructions to evaluate). Blocks round
+# differently, and the G1 cold start (its relaxed stage) turned out sensitive to that: the whole Jacobian is the
+# default until that start is robust.
+JACOBIAN_BLOCK_ROWS: int | None = None
 
 
 def _derivative_functions(nlp: NLPBuilder) -> dict[str, ca.Function]:
     """The functions IPOPT evaluates, in the signatures casadi's nlpsol expects (upper triangle of the Hessian).
 
-    The constraint Jacobian is differentiated in blocks of about :data:`JACOBIAN_BLOCK_ROWS` rows (whole
-    constraint groups at a node): each block's graph is small, while one Jacobian of the whole graph sweeps all of
-    it for every colour (G1 running: 5.7 s instead of 38 s, and fewer instructions to evaluate). The Hessian gains
+    The constraint Jacobian may be differentiated in row blocks (:data:`JACOBIAN_BLOCK_ROWS`); the Hessian gains
     nothing from blocks and is taken whole.
     """
     problem = nlp.problem()
     x, p, f, g = problem["x"], problem["p"], problem["f"], problem["g"]
-    edges = [0]
-    for r in nlp.rows:
-        if r.offset + r.size - edges[-1] > JACOBIAN_BLOCK_ROWS:
-            edges.append(r.offset + r.size)
-    if edges[-1] != g.shape[0]:
-        edges.append(g.shape[0])
-    jacobian = ca.vertcat(*[ca.jacobian(g[a:b], x) for a, b in itertools.pairwise(edges)])
-    if jacobian.shape != (g.shape[0], x.shape[0]):  # no constraints
-        jacobian = ca.jacobian(g, x)
+    return _functions(x, p, f, g, _constraint_jacobian(nlp, g, x, JACOBIAN_BLOCK_ROWS))
+
+
+def _constraint_jacobian(nlp: NLPBuilder, g: ca.SX, x: ca.SX, block_rows: int | None) -> ca.SX:
+    jacobian = None
+    if block_rows is not None and g.shape[0] > 0:
+        edges = [0]
+        for r in nlp.rows:
+            if r.offset + r.size - edges[-1] > block_rows:
+                edges.append(r.offset + r.size)
+        if edges[-1] != g.shape[0]:
+            edges.append(g.shape[0])
+        jacobian = ca.vertcat(*[ca.jacobian(g[a:b], x) for a, b in itertools.pairwise(edges)])
+    return ca.jacobian(g, x) if jacobian is None else jacobian
+
+
+def _functions(x: ca.SX, p: ca.SX, f: ca.SX, g: ca.SX, jacobian: ca.SX) -> dict[str, ca.Function]:
     lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
     hessian = ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])
     return {
