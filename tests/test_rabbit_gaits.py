@@ -267,7 +267,7 @@ def test_constraint_jacobian_in_row_blocks_equals_the_whole_one():
     from hybridopt.solve.library import build
     from hybridopt.solve.nlp import _constraint_jacobian
 
-    _, config, tr = build(RUN)
+    _, _, tr = build(RUN)
     problem = tr.nlp.problem()
     x, g = problem["x"], problem["g"]
     whole = ca.Function("J", [x, problem["p"]], [_constraint_jacobian(tr.nlp, g, x, None)])
