@@ -154,6 +154,7 @@ INTEGRATORS = ("trapezoidal", "semi_implicit_euler")
 
 
 def _choice(root: Section, key: str, choices: tuple[str, ...]) -> str:
+    """A string key that must be one of ``choices``; the first is the default."""
     value = root.get(key, str, choices[0])
     if value not in choices:
         raise root.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
@@ -167,23 +168,9 @@ def _ground_margin(root: Section) -> float:
     return value
 
 
-def _integrator(root: Section) -> str:
-    value = root.get("integrator", str, "trapezoidal")
-    if value not in INTEGRATORS:
-        raise root.error("integrator", f"expected one of {', '.join(INTEGRATORS)}, got {value!r}")
-    return value
-
-
 # direct: the initial guess; relaxed: solve without virtual constraints, fit the curves, then the full problem;
 # homotopy: like relaxed, then walk onto the curves in steps (hybridopt.solve.continuation.homotopy_solve)
 COLD_STARTS = ("direct", "relaxed", "homotopy")
-
-
-def _cold_start(root: Section) -> str:
-    value = root.get("cold_start", str, "direct")
-    if value not in COLD_STARTS:
-        raise root.error("cold_start", f"expected one of {', '.join(COLD_STARTS)}, got {value!r}")
-    return value
 
 
 def _standing_file(root: Section, path: Path) -> Path | None:
@@ -328,8 +315,8 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         lateral_spacing=spacing,
         output_path=(path.parent / output).resolve() if output else None,
         standing_file=_standing_file(root, path),
-        integrator=_integrator(root),
-        cold_start=_cold_start(root),
+        integrator=_choice(root, "integrator", INTEGRATORS),
+        cold_start=_choice(root, "cold_start", COLD_STARTS),
         warm_start=_choice(root, "warm_start", ("primal", "multipliers")),
         text=text,
     )

@@ -287,6 +287,8 @@ class GaitTranscription:
 
     def _virtual_constraints(self, dv, label, ys, held, basis, dbasis, p_ref) -> None:
         """y(q_k) = B(α, s_k) at every node and ẏ = B'(α, 0)/T at the domain start (not for the relaxed problem)."""
+        if not self.virtual_constraints:
+            return
         cfg, d, n = self.config, dv.domain, dv.domain.nodes
         # outputs the actuators cannot steer in this domain (in flight the COM: its decoupling-matrix rows are
         # zero; and, nearly, the base orientation) follow from the dynamics: imposing a curve on them at every node
@@ -305,13 +307,12 @@ class GaitTranscription:
             rows.append(("fitted_outputs", f"{label}[{cfg.outputs[i].name}]", normal))
         ydot = self.ydot_fn(dv.Q[:, 0], dv.V[:, 0], p_ref)
         rows.append(("output_rates", f"{label}[0]", ydot[imposed] * dv.T - dv.ALPHA[imposed, :] @ ca.DM(dbasis[0])))
-        if self.virtual_constraints:
-            for group, row_label, expr in rows:
-                name = f"offset:{group}:{row_label}"
-                offset = self.nlp.parameter(name, expr.numel(), default=0.0)
-                first = self.nlp.n_constraints
-                self.nlp.constrain(group, row_label, expr - (1 - self.homotopy) * offset)
-                self.homotopy_rows.append((name, first, expr.numel()))
+        for group, row_label, expr in rows:
+            name = f"offset:{group}:{row_label}"
+            offset = self.nlp.parameter(name, expr.numel(), default=0.0)
+            first = self.nlp.n_constraints
+            self.nlp.constrain(group, row_label, expr - (1 - self.homotopy) * offset)
+            self.homotopy_rows.append((name, first, expr.numel()))
 
     def _integration(self, dv: DomainVariables, h: ca.SX, label: str) -> None:
         """Collocation between consecutive nodes.
