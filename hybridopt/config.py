@@ -87,6 +87,7 @@ class ProblemConfig:
     warm_start: str = "primal"  # or "multipliers": continuation passes the neighbour's multipliers, IPOPT warm
     cold_start: str = "direct"  # or "relaxed" / "homotopy": see COLD_STARTS
     ground_margin: float = 0.0  # m: free contacts' least height at the nodes between leaving and reaching the ground
+    period: str | float = "free"  # the half-gait duration over the library: see PERIODS
     standing_file: Path | None = None  # a problem whose single gait is stored as the library's standing pose
     text: str = ""
 
@@ -173,6 +174,27 @@ def _ground_margin(root: Section) -> float:
 COLD_STARTS = ("direct", "relaxed", "homotopy")
 
 
+# free: every gait chooses its own half-gait duration (within the domains' bounds); constant: every gait keeps the
+# first (cold-started) gait's, so speed changes through the step length alone, as the paper builds its library; a
+# number: that duration in seconds for every gait
+PERIODS = ("free", "constant")
+
+
+def _period(root: Section, system: HybridSystem) -> str | float:
+    value = root.get("period", (str, int, float), "free")
+    if isinstance(value, bool):
+        raise root.error("period", f"expected one of {', '.join(PERIODS)} or a duration in seconds, got {value!r}")
+    if isinstance(value, str):
+        if value not in PERIODS:
+            raise root.error("period", f"expected one of {', '.join(PERIODS)} or a duration in seconds, got {value!r}")
+        return value
+    lo = sum(d.duration[0] for d in system.domains)
+    hi = sum(d.duration[1] for d in system.domains)
+    if not lo <= value <= hi:
+        raise root.error("period", f"{value} s is outside the domains' total duration range [{lo:g}, {hi:g}] s")
+    return float(value)
+
+
 def _standing_file(root: Section, path: Path) -> Path | None:
     value = root.get("standing", str, None)
     if value is None:
@@ -216,6 +238,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "integrator",
             "cold_start",
             "warm_start",
+            "period",
         }
     )
     robot_file = (path.parent / root.get("robot", str)).resolve()
@@ -306,6 +329,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         friction_model=friction,
         clearance=clearance,
         ground_margin=_ground_margin(root),
+        period=_period(root, system),
         costs=costs,
         speeds=speeds,
         ipopt=dict(solver.section("ipopt", {}).data),

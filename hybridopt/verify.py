@@ -343,6 +343,7 @@ def verify_library(path: str | Path, robot_file: str | Path | None = None) -> tu
         mj = build_mujoco_model(robot)
         mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     checks = [check_gait(robot, problem, library.gait(name), mujoco_model=mj) for name in library.names]
+    check_library_period(problem, [library.gait(name).data for name in library.names], checks)
     if library.standing is not None:
         if problem.standing_file is None:
             raise ValueError(f"{path}: has a standing pose but its problem names no standing problem file")
@@ -351,6 +352,24 @@ def verify_library(path: str | Path, robot_file: str | Path | None = None) -> tu
         check.name = "standing"
         checks.append(check)
     return checks, library
+
+
+def check_library_period(problem: ProblemConfig, gaits: list, checks: list[GaitCheck]) -> None:
+    """A library built with a constant (or given) period must have it in every gait: the first solved gait's
+    (the problem's first speed), or the given number."""
+    if problem.period == "free" or not gaits:
+        return
+    if problem.period == "constant":
+        first = min(gaits, key=lambda g: abs(g.speed - problem.speeds[0]))
+        expected = first.step_duration
+    else:
+        expected = float(problem.period)
+    for check, g in zip(checks, gaits, strict=True):
+        if abs(g.step_duration - expected) > 1e-6:
+            check.failures.append(
+                f"half-gait duration {g.step_duration:.6f} s, not the library's {problem.period} period "
+                f"{expected:.6f} s"
+            )
 
 
 COLUMNS = [

@@ -53,6 +53,8 @@ CASES = {
     ),
     "bad warm start": (lambda d: d.update(warm_start="dual"), "warm_start", "expected one of primal, multipliers"),
     "negative ground margin": (lambda d: d.update(ground_margin=-0.01), "ground_margin", "expected >= 0"),
+    "unknown period": (lambda d: d.update(period="fixed"), "period", "expected one of free, constant"),
+    "period outside the durations": (lambda d: d.update(period=5.0), "period", "outside the domains' total"),
     "empty joint bounds": (lambda d: d.update(joint_bounds={"left_knee": [0.5, 0.2]}), "joint_bounds.left_knee", "<"),
 }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from pathlib import Path
 
@@ -11,11 +12,12 @@ import pytest
 import yaml
 
 from hybridopt.bezier import bernstein_basis, bezier_fit
+from hybridopt.config import load_problem
 from hybridopt.gaitlib import GaitLibrary
 from hybridopt.hybrid import plastic_impact_velocity
 from hybridopt.solve.library import solve_problem
 from hybridopt.solve.nlp import SolveError
-from hybridopt.verify import verify_library
+from hybridopt.verify import GaitCheck, check_library_period, verify_library
 
 ROOT = Path(__file__).resolve().parents[1]
 WALK = ROOT / "robots" / "rabbit" / "walk.yaml"
@@ -277,3 +279,37 @@ def test_constraint_jacobian_in_row_blocks_equals_the_whole_one():
     a, b = whole(point, p).full(), blocks(point, p).full()
     assert np.abs(a).max() > 1.0
     np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("period", ["constant", 0.3])
+def test_period_constant_changes_speed_through_the_step_length(tmp_path: Path, period):
+    """``period: constant`` keeps the first gait's half-gait duration for the whole family (the paper's library:
+    step length, not cadence, changes with speed); a number fixes it for every gait. Without the key the
+    duration is free and does change with speed, so the pinned family is a real difference."""
+    data = yaml.safe_load(RUN.read_text())
+    data["robot"] = str(RUN.parent / "robot.yaml")
+    data["warm_start"] = "multipliers"
+    data["period"] = period
+    problem = tmp_path / "run_period.yaml"
+    problem.write_text(yaml.safe_dump(data))
+    out = tmp_path / "run_period.h5"
+    solve_problem(problem, out, speeds=[1.4, 1.7, 2.0], log=io.StringIO())
+    checks, library = verify_library(out)
+    assert all(c.ok for c in checks), [c.failures for c in checks]
+    gaits = [library.gait(n).data for n in library.names]
+    first = gaits[0].step_duration if period == "constant" else period
+    for g in gaits:
+        assert g.step_duration == pytest.approx(first, abs=1e-7)
+        assert g.step_length == pytest.approx(g.speed * first, abs=1e-6)
+    # verify holds the library to its period: a gait off it fails
+    off = [dataclasses.replace(g, step_duration=first + 0.01) if i == 1 else g for i, g in enumerate(gaits)]
+    fresh = [GaitCheck(c.name, c.speed) for c in checks]
+    check_library_period(load_problem(problem), off, fresh)
+    assert [bool(c.failures) for c in fresh] == [False, True, False]
+    assert "not the library's" in fresh[1].failures[0]
+
+
+def test_free_period_family_changes_its_cadence(run_library: Path):
+    library = GaitLibrary.open(run_library)
+    durations = [library.gait(n).step_duration for n in library.names]
+    assert abs(durations[0] - durations[-1]) > 1e-3, durations

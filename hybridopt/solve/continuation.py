@@ -3,7 +3,9 @@
 The first speed is solved from the initial-guess builder; every next speed starts from the previous solution:
 its primal point (the default: on the RABBIT library a plain primal warm start beat IPOPT's multiplier warm start),
 or with ``warm_start: multipliers`` its multipliers too, IPOPT started warm (what the G1 library needs). The cost and
-step length of the family are watched, because continuation can jump to another local optimum.
+step length of the family are watched, because continuation can jump to another local optimum. With ``period:
+constant`` every gait after the first keeps the first one's half-gait duration (speed then changes through the step
+length alone, as the paper builds its library); with a number, every gait has that duration.
 """
 
 from __future__ import annotations
@@ -64,7 +66,12 @@ def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
 
 
 def homotopy_solve(
-    solver: NLPSolver, tr: GaitTranscription, x0: np.ndarray, speed: float, log: TextIO | None = None
+    solver: NLPSolver,
+    tr: GaitTranscription,
+    x0: np.ndarray,
+    speed: float,
+    log: TextIO | None = None,
+    bounds: dict[str, np.ndarray] | None = None,
 ) -> SolveResult:
     """Walk a start that misses the virtual constraints onto them: rows residual − (1 − θ)·r₀ with r₀ the start's
     residuals, θ = 0 → 1 (:data:`HOMOTOPY_STEPS`), each step warm-started with the last one's multipliers. One jump
@@ -75,7 +82,9 @@ def homotopy_solve(
     total: SolveResult | None = None
     x, lam_x, lam_g = x0, None, None
     for theta in HOMOTOPY_STEPS:
-        result = solver.solve(x, tr.parameters(speed, theta, offsets), lam_x, lam_g, raise_on_failure=False)
+        result = solver.solve(
+            x, tr.parameters(speed, theta, offsets), lam_x, lam_g, raise_on_failure=False, bounds=bounds
+        )
         if log:
             print(
                 f"  homotopy θ = {theta:.2f}: {result.status}, {result.iterations} iterations, "
@@ -115,31 +124,34 @@ def solve_library(
             file=log,
         )
         print(HEADER, file=log)
+    # the half-gait duration every solve is held to (None: free); a "constant" period is the first gait's
+    period: float | None = tr.config.period if isinstance(tr.config.period, float) else None
     if tr.config.cold_start in ("relaxed", "homotopy") and guess is initial_guess:
 
         def guess(tr: GaitTranscription, speed: float) -> np.ndarray:
-            return relaxed_guess(tr, speed, ipopt, log)
+            return relaxed_guess(tr, speed, ipopt, log, period)
 
     def cold(speed: float) -> SolveResult:
         x0 = guess(tr, speed)
         if tr.config.cold_start == "homotopy":
-            return homotopy_solve(solver, tr, x0, speed, log)
-        return solver.solve(x0, tr.parameters(speed), raise_on_failure=False)
+            return homotopy_solve(solver, tr, x0, speed, log, tr.bounds(solver.bounds, period))
+        return solver.solve(x0, tr.parameters(speed), raise_on_failure=False, bounds=tr.bounds(solver.bounds, period))
 
     multipliers = tr.config.warm_start == "multipliers"
     previous: SolveResult | None = None
     for speed in speeds:
         p = tr.parameters(speed)
+        bounds = tr.bounds(solver.bounds, period)
         if previous is None:
             guess_start = time.perf_counter()
             result = cold(speed)
             report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
         elif multipliers:
-            result = solver.solve(previous.x, p, previous.lam_x, previous.lam_g, raise_on_failure=False)
+            result = solver.solve(previous.x, p, previous.lam_x, previous.lam_g, raise_on_failure=False, bounds=bounds)
             if not result.converged:  # the neighbour's multipliers misled IPOPT: its point alone, started cold
-                result = _accumulate(result, solver.solve(previous.x, p, raise_on_failure=False))
+                result = _accumulate(result, solver.solve(previous.x, p, raise_on_failure=False, bounds=bounds))
         else:
-            result = solver.solve(previous.x, p, raise_on_failure=False)
+            result = solver.solve(previous.x, p, raise_on_failure=False, bounds=bounds)
         if not result.converged and previous is not None:
             # a failed warm start: retry from the independent initial guess before giving up
             result = _accumulate(result, cold(speed))
@@ -153,6 +165,8 @@ def solve_library(
                 result,
             )
         report.gaits[gait_name(speed)] = gait
+        if tr.config.period == "constant" and period is None:
+            period = gait.step_duration  # every later gait keeps it: speed changes through the step length
         report.solve_times_s.append(result.solve_time_s)
         report.iterations.append(result.iterations)
         previous = result

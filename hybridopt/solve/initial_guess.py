@@ -184,7 +184,9 @@ def _inverse_dynamics(tr: GaitTranscription, dv, Q, V, A):
     return TAU, LAM
 
 
-def relaxed_guess(tr: GaitTranscription, speed: float, ipopt: dict | None = None, log=None) -> np.ndarray:
+def relaxed_guess(
+    tr: GaitTranscription, speed: float, ipopt: dict | None = None, log=None, period: float | None = None
+) -> np.ndarray:
     """Two-stage start for hard problems: solve without the virtual constraints from :func:`initial_guess`, then
     fit the Bézier curves to that motion. The relaxed NLP has the same variables, so its solution is a guess
     for ``tr`` as it is."""
@@ -193,7 +195,12 @@ def relaxed_guess(tr: GaitTranscription, speed: float, ipopt: dict | None = None
     relaxed = GaitTranscription(tr.robot, tr.config, virtual_constraints=False)
     # the relaxed solution is only a start: a bounded effort, and an unconverged but feasible result still helps
     solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), "max_iter": 400})
-    result = solver.solve(initial_guess(relaxed, speed), relaxed.parameters(speed), raise_on_failure=False)
+    result = solver.solve(
+        initial_guess(relaxed, speed),
+        relaxed.parameters(speed),
+        raise_on_failure=False,
+        bounds=relaxed.bounds(solver.bounds, period),
+    )
     if log:
         print(
             f"  relaxed start (no virtual constraints): {result.status}, {result.iterations} iterations, "

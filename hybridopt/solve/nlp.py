@@ -112,9 +112,12 @@ class NLPSolver:
         lam_x0: np.ndarray | None = None,
         lam_g0: np.ndarray | None = None,
         raise_on_failure: bool = True,
+        bounds: dict[str, np.ndarray] | None = None,
     ) -> SolveResult:
-        """With multipliers, IPOPT starts warm (:data:`WARM_START_IPOPT` on top of this solver's options)."""
-        args: dict[str, Any] = {"x0": x0, "p": p, **self.bounds}
+        """With multipliers, IPOPT starts warm (:data:`WARM_START_IPOPT` on top of this solver's options).
+        ``bounds`` replaces the NLP's own (lbx, ubx, lbg, ubg) for this solve."""
+        bounds = self.bounds if bounds is None else bounds
+        args: dict[str, Any] = {"x0": x0, "p": p, **bounds}
         solver = self.solver
         if lam_x0 is not None and lam_g0 is not None:
             args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
@@ -128,8 +131,8 @@ class NLPSolver:
         x = np.array(out["x"]).ravel()
         status = "NaN in solution" if not np.all(np.isfinite(x)) else stats["return_status"]
         g = np.array(self._g(x, p)).ravel()
-        worst = self.nlp.violations(g, self.bounds["lbg"], self.bounds["ubg"])
-        bound_violation = float(np.max(np.maximum(np.maximum(self.bounds["lbx"] - x, x - self.bounds["ubx"]), 0)))
+        worst = self.nlp.violations(g, bounds["lbg"], bounds["ubg"])
+        bound_violation = float(np.max(np.maximum(np.maximum(bounds["lbx"] - x, x - bounds["ubx"]), 0)))
         result = SolveResult(
             x=x,
             lam_x=np.array(out["lam_x"]).ravel(),

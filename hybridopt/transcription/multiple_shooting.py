@@ -283,6 +283,14 @@ class GaitTranscription:
         nlp.constrain("gauge", "x0", self.node_outputs[0][0]["positions"][3 * ci])
         total = sum(dv.T for dv in self.domains)
         nlp.constrain("speed", "step", self.step_length - self.speed * total)
+        self.period_row: int | None = None
+        if cfg.period != "free":
+            # the half-gait duration, pinned per solve through this row's bounds (:meth:`bounds`); between the
+            # domains' bounds it is inactive, which is how the cold gait of a "constant" library solves
+            self.period_row = nlp.n_constraints
+            lo = sum(dv.domain.duration[0] for dv in self.domains)
+            hi = sum(dv.domain.duration[1] for dv in self.domains)
+            nlp.constrain("period", "half_gait", total, lb=lo, ub=hi)
         self._clearance()
 
     def _virtual_constraints(self, dv, label, ys, held, basis, dbasis, p_ref) -> None:
@@ -467,6 +475,16 @@ class GaitTranscription:
             if "PX" in model.joints[jid].shortname():
                 return model.idx_qs[jid]
         raise ValueError(f"robot {self.robot.name!r}: no prismatic-x root joint to carry the step length")
+
+    def bounds(self, base: dict[str, np.ndarray], period: float | None = None) -> dict[str, np.ndarray]:
+        """``base`` (the NLP's bounds) with the half-gait duration fixed to ``period`` seconds (None: free)."""
+        if period is None:
+            return base
+        if self.period_row is None:
+            raise ValueError(f"{self.config.name}: a fixed period needs 'period' in the problem (it is 'free')")
+        out = {k: v.copy() for k, v in base.items()}
+        out["lbg"][self.period_row] = out["ubg"][self.period_row] = period
+        return out
 
     def parameters(self, speed: float, homotopy: float = 1.0, offsets: dict[str, np.ndarray] | None = None):
         """The NLP's parameter vector p for a solve at ``speed`` (the full problem unless a homotopy is given)."""
