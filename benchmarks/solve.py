@@ -59,6 +59,8 @@ def run_once(problem: Path, ipopt: dict) -> dict:
         "gaits": len(times),
         "first_s": float(times[0]),
         "warm_s": times[1:].tolist(),
+        # share of the solve time outside the function evaluations: IPOPT itself, mostly KKT factorizations
+        "linear_algebra_share": 1.0 - float(np.sum(report.function_times_s)) / float(times.sum()),
     }
 
 
@@ -82,6 +84,7 @@ def print_g1(run: dict) -> None:
         f"{G1_TARGETS['warm_mean']:11.0f}"
     )
     print(f"{'warm-started gaits: max':<44} {warm.max():9.2f} {max(its[1:]):11d} {'':>11}")
+    print(f"{'share of solve time in IPOPT (linear algebra)':<44} {100 * run['linear_algebra_share']:8.0f}%")
     print(f"{'transcription':<44} {run['transcribe_s']:9.1f}")
     print(f"{'NLP build (once for the library)':<44} {run['build_s']:9.1f}")
     print(
@@ -114,6 +117,8 @@ def main() -> None:
     its = run["iterations"]
     print(f"IPOPT iterations per gait: mean {statistics.mean(its):.1f}, min {min(its)}, max {max(its)} ({its})")
     print(f"transcription {run['transcribe_s']:.2f} s, NLP build {run['build_s']:.2f} s (once for the library)")
+    print(f"share of the solve time in IPOPT itself (linear algebra), not in function evaluations: "
+          f"{100 * run['linear_algebra_share']:.0f}%")  # fmt: skip
     print(f"ratio to TROPIC's published average: {run['mean_s'] / 1.5:.3f} (different machine and linear solver)")
     if args.g1:
         print_g1(run_once(ROOT / "robots/g1/run.yaml", ipopt))

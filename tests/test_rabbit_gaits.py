@@ -260,6 +260,8 @@ def test_multiplier_warm_start_continues_the_family_in_few_iterations(tmp_path: 
     assert all(c.ok for c in checks), [c.failures for c in checks]
     cold, *warm = report.iterations
     assert max(warm) < cold, report.iterations
+    # the report splits each solve into function evaluations and IPOPT's own work (the benchmark's share)
+    assert all(0 < f < t for f, t in zip(report.function_times_s, report.solve_times_s, strict=True))
 
 
 def test_constraint_jacobian_in_row_blocks_equals_the_whole_one():

@@ -30,6 +30,7 @@ class ContinuationReport:
     gaits: dict[str, GaitData] = field(default_factory=dict)
     build_time_s: float = 0.0
     solve_times_s: list[float] = field(default_factory=list)
+    function_times_s: list[float] = field(default_factory=list)  # of each solve time, the function evaluations
     iterations: list[int] = field(default_factory=list)
     wall_time_s: float = 0.0
     cold_start_s: float = 0.0  # building the first gait's initial guess (for a relaxed start: its own build + solve)
@@ -61,6 +62,7 @@ HOMOTOPY_STEPS = (0.0, 0.5, 1.0)
 
 def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
     second.solve_time_s += first.solve_time_s
+    second.function_time_s += first.function_time_s
     second.iterations += first.iterations
     return second
 
@@ -168,6 +170,7 @@ def solve_library(
         if tr.config.period == "constant" and period is None:
             period = gait.step_duration  # every later gait keeps it: speed changes through the step length
         report.solve_times_s.append(result.solve_time_s)
+        report.function_times_s.append(result.function_time_s)
         report.iterations.append(result.iterations)
         previous = result
     report.wall_time_s = time.perf_counter() - start

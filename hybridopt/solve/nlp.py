@@ -14,7 +14,9 @@ from hybridopt.errors import HybridoptError
 from hybridopt.transcription.nlp_builder import NLPBuilder
 
 # What made the prototypes fast: exact Hessian, MUMPS without its (expensive, here useless) scaling and
-# permutation; tight tolerances because verify checks the physics to 1e-6.
+# permutation; tight tolerances because verify checks the physics to 1e-6. MUMPS's automatic ordering is kept: on
+# the G1 running NLP the others measured 0.27 s (PORD), 0.29 s (METIS), 0.56 s (AMD), 8.3 s (AMF) and 22 s (QAMD)
+# per iteration against 0.29 s for the automatic choice.
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
     "mumps_permuting_scaling": 0,
@@ -60,6 +62,9 @@ class SolveResult:
     solve_time_s: float
     max_violation: float
     worst: list[tuple[float, str, str]] = field(default_factory=list)
+    # of solve_time_s, the time in CasADi's function evaluations (f, g, their derivatives); the rest is IPOPT's
+    # own, mostly the factorizations of the KKT system: where to look when a solve is slow
+    function_time_s: float = 0.0
 
     @property
     def converged(self) -> bool:
@@ -143,6 +148,7 @@ class NLPSolver:
             solve_time_s=elapsed,
             max_violation=max(worst[0][0] if worst else 0.0, bound_violation),
             worst=worst,
+            function_time_s=float(sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))),
         )
         if raise_on_failure and not result.converged:
             raise SolveError(
