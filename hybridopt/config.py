@@ -182,11 +182,9 @@ PERIODS = ("free", "constant")
 
 def _period(root: Section, system: HybridSystem) -> str | float:
     value = root.get("period", (str, int, float), "free")
-    if isinstance(value, bool):
+    if isinstance(value, bool) or (isinstance(value, str) and value not in PERIODS):
         raise root.error("period", f"expected one of {', '.join(PERIODS)} or a duration in seconds, got {value!r}")
     if isinstance(value, str):
-        if value not in PERIODS:
-            raise root.error("period", f"expected one of {', '.join(PERIODS)} or a duration in seconds, got {value!r}")
         return value
     lo = sum(d.duration[0] for d in system.domains)
     hi = sum(d.duration[1] for d in system.domains)

@@ -133,11 +133,11 @@ def solve_library(
         def guess(tr: GaitTranscription, speed: float) -> np.ndarray:
             return relaxed_guess(tr, speed, ipopt, log, period)
 
-    def cold(speed: float) -> SolveResult:
+    def cold(speed: float, bounds: dict[str, np.ndarray]) -> SolveResult:
         x0 = guess(tr, speed)
         if tr.config.cold_start == "homotopy":
-            return homotopy_solve(solver, tr, x0, speed, log, tr.bounds(solver.bounds, period))
-        return solver.solve(x0, tr.parameters(speed), raise_on_failure=False, bounds=tr.bounds(solver.bounds, period))
+            return homotopy_solve(solver, tr, x0, speed, log, bounds)
+        return solver.solve(x0, tr.parameters(speed), raise_on_failure=False, bounds=bounds)
 
     multipliers = tr.config.warm_start == "multipliers"
     previous: SolveResult | None = None
@@ -146,7 +146,7 @@ def solve_library(
         bounds = tr.bounds(solver.bounds, period)
         if previous is None:
             guess_start = time.perf_counter()
-            result = cold(speed)
+            result = cold(speed, bounds)
             report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
         elif multipliers:
             result = solver.solve(previous.x, p, previous.lam_x, previous.lam_g, raise_on_failure=False, bounds=bounds)
@@ -156,7 +156,7 @@ def solve_library(
             result = solver.solve(previous.x, p, raise_on_failure=False, bounds=bounds)
         if not result.converged and previous is not None:
             # a failed warm start: retry from the independent initial guess before giving up
-            result = _accumulate(result, cold(speed))
+            result = _accumulate(result, cold(speed, bounds))
         gait = extract_gait(tr, result, speed) if result.converged else None
         if log:
             print(_row(speed, result, gait), file=log, flush=True)

@@ -14,6 +14,7 @@ Per domain and node: q, v, a, τ and the wrench λ of every held contact. Constr
 - ``guard[...]``, ``continuity``, ``impact``, ``impact_velocity``, ``periodicity``: the transitions, with the
   plastic impact M(v⁺ − v⁻) = J_cᵀΛ, J_c v⁺ = 0 through an impulse variable Λ, and x₀ = Mirror(Δ(x_N)) − L·eₓ;
 - ``speed``: step length L = speed · Σ T_d, with the speed an NLP parameter so one build serves a library;
+- ``period`` (only with a ``period`` other than free): Σ T_d, its bounds set per solve (:meth:`bounds`);
 - parameters ``homotopy`` θ and one ``offset:…`` per virtual-constraint row range: the rows are
   residual − (1 − θ)·offset, so a cold start can walk from a motion off the curves onto them.
 """
