@@ -315,3 +315,20 @@ def test_free_period_family_changes_its_cadence(run_library: Path):
     library = GaitLibrary.open(run_library)
     durations = [library.gait(n).step_duration for n in library.names]
     assert abs(durations[0] - durations[-1]) > 1e-3, durations
+
+
+def test_relaxed_start_of_a_constant_period_library_is_the_free_one(tmp_path: Path, rabbit):
+    """The first gait of a ``period: constant`` library is free, and so is its relaxed start: the same start, to
+    the bit, as without the key (the relaxed NLP carries no period row, whose mere presence changes the rounding);
+    held to a number, it keeps that duration."""
+    from hybridopt.solve.initial_guess import relaxed_guess
+    from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+    config = load_problem(RUN)
+    free = GaitTranscription(rabbit, config)
+    held = GaitTranscription(rabbit, dataclasses.replace(config, period="constant"))
+    assert held.nlp.n_constraints == free.nlp.n_constraints + 1
+    np.testing.assert_array_equal(relaxed_guess(held, 1.6), relaxed_guess(free, 1.6))
+    x = relaxed_guess(held, 1.6, period=0.3)
+    total = sum(float(held.nlp.value(x, f"{dv.prefix()}.duration")[0, 0]) for dv in held.domains)
+    assert total == pytest.approx(0.3, abs=1e-6)

@@ -9,6 +9,8 @@ Crude, but consistent enough for IPOPT to start from, and only ever used for the
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pinocchio as pin
@@ -192,7 +194,10 @@ def relaxed_guess(
     for ``tr`` as it is."""
     from hybridopt.solve.nlp import NLPSolver
 
-    relaxed = GaitTranscription(tr.robot, tr.config, virtual_constraints=False)
+    # held to ``period`` or not at all: with a free period the relaxed NLP has no period row (one row, even an
+    # inactive one, changes the rounding of a start that hard problems are sensitive to)
+    config = dataclasses.replace(tr.config, period="free" if period is None else period)
+    relaxed = GaitTranscription(tr.robot, config, virtual_constraints=False)
     # the relaxed solution is only a start: a bounded effort, and an unconverged but feasible result still helps
     solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), "max_iter": 400})
     result = solver.solve(
