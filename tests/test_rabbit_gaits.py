@@ -332,3 +332,41 @@ def test_relaxed_start_of_a_constant_period_library_is_the_free_one(tmp_path: Pa
     x = relaxed_guess(held, 1.6, period=0.3)
     total = sum(float(held.nlp.value(x, f"{dv.prefix()}.duration")[0, 0]) for dv in held.domains)
     assert total == pytest.approx(0.3, abs=1e-6)
+
+
+def test_a_failed_warm_start_is_bridged_through_halfway_speeds(tmp_path: Path, monkeypatch):
+    """A continuation step that is too long is retried through the speed halfway, each half halved again if it
+    fails too (``BRIDGE_DEPTH`` = 2), and the gait lands from the nearest solution. Here any warm start over more
+    than 0.1 m/s is made to fail: 1.4 → 1.7 m/s must pass through 1.475, 1.55 and 1.625 m/s."""
+    from hybridopt.solve import continuation
+    from hybridopt.solve.nlp import NLPSolver
+
+    assert continuation.BRIDGE_DEPTH == 2
+    data = yaml.safe_load(RUN.read_text())
+    data["robot"] = str(RUN.parent / "robot.yaml")
+    data["warm_start"] = "multipliers"
+    problem = tmp_path / "run_bridge.yaml"
+    problem.write_text(yaml.safe_dump(data))
+    solved_at: dict[bytes, float] = {}  # each solution's speed, to know where a warm start comes from
+    real_solve = NLPSolver.solve
+
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, raise_on_failure=True, bounds=None):
+        speed = float(np.asarray(p).ravel()[0])
+        start = solved_at.get(np.asarray(x0).tobytes())
+        result = real_solve(self, x0, p, lam_x0, lam_g0, raise_on_failure=False, bounds=bounds)
+        if start is not None and abs(speed - start) > 0.1 + 1e-9:
+            result.status = "Maximum_Iterations_Exceeded"  # too long a step, by this test's rule
+        elif result.converged:
+            solved_at[result.x.tobytes()] = speed
+        return result
+
+    monkeypatch.setattr(NLPSolver, "solve", solve)
+    log = io.StringIO()
+    out = tmp_path / "run_bridge.h5"
+    solve_problem(problem, out, speeds=[1.4, 1.7], log=log)
+    text = log.getvalue()
+    for middle in ("1.4750", "1.5500", "1.6250"):
+        assert f"bridge through {middle} m/s: converged" in text, text
+    assert sorted(solved_at.values())[-1] == pytest.approx(1.7)
+    checks, library = verify_library(out)
+    assert library.names == ["v1_400", "v1_700"] and all(c.ok for c in checks), [c.failures for c in checks]

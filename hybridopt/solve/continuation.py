@@ -5,7 +5,8 @@ its primal point (the default: on the RABBIT library a plain primal warm start b
 or with ``warm_start: multipliers`` its multipliers too, IPOPT started warm (what the G1 library needs). The cost and
 step length of the family are watched, because continuation can jump to another local optimum. With ``period:
 constant`` every gait after the first keeps the first one's half-gait duration (speed then changes through the step
-length alone, as the paper builds its library); with a number, every gait has that duration.
+length alone, as the paper builds its library); with a number, every gait has that duration. A warm start that
+fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start.
 """
 
 from __future__ import annotations
@@ -58,6 +59,10 @@ def _row(speed: float, result: SolveResult, gait: GaitData | None) -> str:
 
 
 HOMOTOPY_STEPS = (0.0, 0.5, 1.0)
+# A failed warm start is retried through the speed halfway to its neighbour, each half again halved if needed, up to
+# this many halvings (0: none), before the neighbour's point alone and then a cold start: shorter continuation
+# steps are far cheaper than a cold start
+BRIDGE_DEPTH = 2
 
 
 def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
@@ -140,7 +145,32 @@ def solve_library(
         return solver.solve(x0, tr.parameters(speed), raise_on_failure=False, bounds=bounds)
 
     multipliers = tr.config.warm_start == "multipliers"
+
+    def warm(start: SolveResult, speed: float, bounds: dict[str, np.ndarray]) -> SolveResult:
+        if multipliers:
+            return solver.solve(
+                start.x, tr.parameters(speed), start.lam_x, start.lam_g, raise_on_failure=False, bounds=bounds
+            )
+        return solver.solve(start.x, tr.parameters(speed), raise_on_failure=False, bounds=bounds)
+
+    def reach(start: SolveResult, start_speed: float, speed: float, bounds: dict, depth: int) -> SolveResult:
+        """Warm-start ``speed`` from the solution at ``start_speed``; if that fails, the step was too long: reach
+        the speed halfway first (not stored) and go on from it, each half again halved, ``depth`` times at most."""
+        result = warm(start, speed, bounds)
+        if result.converged or depth == 0:
+            return result
+        middle = 0.5 * (start_speed + speed)
+        halfway = reach(start, start_speed, middle, bounds, depth - 1)
+        if log:
+            state = "converged" if halfway.converged else halfway.status
+            print(f"  bridge through {middle:.4f} m/s: {state}", file=log, flush=True)
+        halfway = _accumulate(result, halfway)
+        if not halfway.converged:
+            return halfway
+        return _accumulate(halfway, reach(halfway, middle, speed, bounds, depth - 1))
+
     previous: SolveResult | None = None
+    previous_speed = 0.0
     for speed in speeds:
         p = tr.parameters(speed)
         bounds = tr.bounds(solver.bounds, period)
@@ -148,15 +178,12 @@ def solve_library(
             guess_start = time.perf_counter()
             result = cold(speed, bounds)
             report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
-        elif multipliers:
-            result = solver.solve(previous.x, p, previous.lam_x, previous.lam_g, raise_on_failure=False, bounds=bounds)
-            if not result.converged:  # the neighbour's multipliers misled IPOPT: its point alone, started cold
-                result = _accumulate(result, solver.solve(previous.x, p, raise_on_failure=False, bounds=bounds))
         else:
-            result = solver.solve(previous.x, p, raise_on_failure=False, bounds=bounds)
-        if not result.converged and previous is not None:
-            # a failed warm start: retry from the independent initial guess before giving up
-            result = _accumulate(result, cold(speed, bounds))
+            result = reach(previous, previous_speed, speed, bounds, BRIDGE_DEPTH)
+            if not result.converged and multipliers:  # the neighbour's multipliers misled IPOPT: its point alone
+                result = _accumulate(result, solver.solve(previous.x, p, raise_on_failure=False, bounds=bounds))
+            if not result.converged:  # retry from the independent initial guess before giving up
+                result = _accumulate(result, cold(speed, bounds))
         gait = extract_gait(tr, result, speed) if result.converged else None
         if log:
             print(_row(speed, result, gait), file=log, flush=True)
@@ -172,7 +199,7 @@ def solve_library(
         report.solve_times_s.append(result.solve_time_s)
         report.function_times_s.append(result.function_time_s)
         report.iterations.append(result.iterations)
-        previous = result
+        previous, previous_speed = result, speed
     report.wall_time_s = time.perf_counter() - start
     if log:
         times = np.array(report.solve_times_s)

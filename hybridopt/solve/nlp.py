@@ -31,8 +31,11 @@ DEFAULT_IPOPT: dict[str, Any] = {
 }
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 # Starting from a neighbouring solution and its multipliers: a small barrier parameter and small pushes off the
-# bounds keep IPOPT near the given point instead of re-centring it (what a cold start must do)
+# bounds keep IPOPT near the given point instead of re-centring it (what a cold start must do). A warm start that
+# has not converged in 250 iterations (the G1 library's take up to 124) has lost its neighbour: the continuation's
+# bridge through a nearer speed is cheaper than letting it run to the cold start's limit.
 WARM_START_IPOPT: dict[str, Any] = {
+    "max_iter": 250,
     "warm_start_init_point": "yes",
     "mu_init": 1e-5,
     "warm_start_bound_push": 1e-9,
