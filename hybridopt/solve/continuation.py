@@ -63,6 +63,9 @@ HOMOTOPY_STEPS = (0.0, 0.5, 1.0)
 # this many halvings (0: none), before the neighbour's point alone and then a cold start: shorter continuation
 # steps are far cheaper than a cold start
 BRIDGE_DEPTH = 2
+# A warm start that has not converged in this many iterations (the G1 library's take up to 124) has lost its
+# neighbour: the bridge through a nearer speed is cheaper than letting it run to the cold start's limit
+WARM_MAX_ITER = 250
 
 
 def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
@@ -147,11 +150,10 @@ def solve_library(
     multipliers = tr.config.warm_start == "multipliers"
 
     def warm(start: SolveResult, speed: float, bounds: dict[str, np.ndarray]) -> SolveResult:
-        if multipliers:
-            return solver.solve(
-                start.x, tr.parameters(speed), start.lam_x, start.lam_g, raise_on_failure=False, bounds=bounds
-            )
-        return solver.solve(start.x, tr.parameters(speed), raise_on_failure=False, bounds=bounds)
+        lam_x, lam_g = (start.lam_x, start.lam_g) if multipliers else (None, None)
+        return solver.solve(
+            start.x, tr.parameters(speed), lam_x, lam_g, raise_on_failure=False, bounds=bounds, max_iter=WARM_MAX_ITER
+        )
 
     def reach(start: SolveResult, start_speed: float, speed: float, bounds: dict, depth: int) -> SolveResult:
         """Warm-start ``speed`` from the solution at ``start_speed``; if that fails, the step was too long: reach

@@ -31,11 +31,8 @@ DEFAULT_IPOPT: dict[str, Any] = {
 }
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 # Starting from a neighbouring solution and its multipliers: a small barrier parameter and small pushes off the
-# bounds keep IPOPT near the given point instead of re-centring it (what a cold start must do). A warm start that
-# has not converged in 250 iterations (the G1 library's take up to 124) has lost its neighbour: the continuation's
-# bridge through a nearer speed is cheaper than letting it run to the cold start's limit.
+# bounds keep IPOPT near the given point instead of re-centring it (what a cold start must do)
 WARM_START_IPOPT: dict[str, Any] = {
-    "max_iter": 250,
     "warm_start_init_point": "yes",
     "mu_init": 1e-5,
     "warm_start_bound_push": 1e-9,
@@ -95,7 +92,7 @@ class NLPSolver:
         self._derivatives = _derivative_functions(nlp)
         self.solver = self._instance(self.options)
         self.build_time_s = time.perf_counter() - start
-        self._warm: ca.Function | None = None
+        self._instances: dict[tuple[bool, int | None], ca.Function] = {(False, None): self.solver}
         self.bounds = nlp.bounds()
         self._g = ca.Function("g", [nlp.problem()["x"], nlp.problem()["p"]], [nlp.problem()["g"]])
 
@@ -113,6 +110,13 @@ class NLPSolver:
             },
         )
 
+    def _instance_for(self, warm: bool, max_iter: int | None) -> ca.Function:
+        key = (warm, max_iter)
+        if key not in self._instances:
+            options = {**self.options, **(WARM_START_IPOPT if warm else {})}
+            self._instances[key] = self._instance(options if max_iter is None else {**options, "max_iter": max_iter})
+        return self._instances[key]
+
     def solve(
         self,
         x0: np.ndarray,
@@ -121,17 +125,16 @@ class NLPSolver:
         lam_g0: np.ndarray | None = None,
         raise_on_failure: bool = True,
         bounds: dict[str, np.ndarray] | None = None,
+        max_iter: int | None = None,
     ) -> SolveResult:
         """With multipliers, IPOPT starts warm (:data:`WARM_START_IPOPT` on top of this solver's options).
-        ``bounds`` replaces the NLP's own (lbx, ubx, lbg, ubg) for this solve."""
+        ``bounds`` replaces the NLP's own (lbx, ubx, lbg, ubg) for this solve; ``max_iter`` this solver's limit."""
         bounds = self.bounds if bounds is None else bounds
         args: dict[str, Any] = {"x0": x0, "p": p, **bounds}
-        solver = self.solver
-        if lam_x0 is not None and lam_g0 is not None:
+        warm = lam_x0 is not None and lam_g0 is not None
+        if warm:
             args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
-            if self._warm is None:
-                self._warm = self._instance({**self.options, **WARM_START_IPOPT})
-            solver = self._warm
+        solver = self._instance_for(warm, max_iter)
         start = time.perf_counter()
         out = solver(**args)
         elapsed = time.perf_counter() - start
