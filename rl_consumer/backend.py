@@ -163,6 +163,15 @@ class MujocoCpuBackend:
         self._chunks = [c for c in np.array_split(np.arange(n), min(threads, n)) if len(c)]
         self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
         self._ctrl = np.zeros((n, model.nu))
+        # MjData's arrays are numpy views of its C buffers, which live as long as the MjData: the whole batch is
+        # read with one stack per field after a step, no Python per environment inside the threads
+        self._views = [
+            (self._qpos, [d.qpos for d in self.datas]),
+            (self._qvel, [d.qvel for d in self.datas]),
+            (self._sensors, [d.sensordata for d in self.datas]),
+            (self._force, [d.actuator_force for d in self.datas]),
+        ]
+        self._warning_views = [d.warning.number for d in self.datas]
 
     # ------------------------------------------------------------------------------------------ interface
     def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -172,8 +181,7 @@ class MujocoCpuBackend:
             d.qpos[:], d.qvel[:] = qpos[row], qvel[row]
             d.ctrl[:] = qpos[row][7:]  # hold the reset pose until the first action
             mujoco.mj_forward(m, d)
-            self._warnings[i] = 0
-            self._read(i)
+        self._read()  # mj_resetData cleared the reset envs' warning counts: their new state is not a divergence
         self._check()
 
     def step(self, ctrl: np.ndarray) -> None:
@@ -182,6 +190,7 @@ class MujocoCpuBackend:
             self._work(self._chunks[0])
         else:
             list(self._pool.map(self._work, self._chunks))
+        self._read()
         self._check()
 
     def state(self) -> SimState:
@@ -228,7 +237,7 @@ class MujocoCpuBackend:
             d = self.datas[i]
             d.qvel[0:3] += dv[row]
             mujoco.mj_forward(self.models[i], d)  # the next mj_step2 needs velocity terms of the pushed state
-            self._read(i)
+        self._read()
         self._check()
 
     def close(self) -> None:
@@ -249,12 +258,10 @@ class MujocoCpuBackend:
             for _ in range(self.decimation):
                 mujoco.mj_step2(m, d)
                 mujoco.mj_step1(m, d)
-            self._read(i)
 
-    def _read(self, i: int) -> None:
-        d = self.datas[i]
-        self._qpos[i], self._qvel[i] = d.qpos, d.qvel
-        self._sensors[i], self._force[i] = d.sensordata, d.actuator_force
-        count = int(d.warning.number[_BAD].sum())  # MuJoCo resets a diverging state and counts a warning
-        self._bad[i] = count > self._warnings[i]
-        self._warnings[i] = count
+    def _read(self) -> None:
+        for out, views in self._views:
+            np.stack(views, out=out)
+        count = np.stack(self._warning_views)[:, _BAD].sum(1)  # MuJoCo resets a diverging state, counts a warning
+        self._bad = count > self._warnings
+        self._warnings = count
