@@ -10,9 +10,12 @@ policy.onnx + policy.json and checks ONNX against torch.
 
 from __future__ import annotations
 
+import ctypes.util
 import os
 
-if "DISPLAY" not in os.environ:  # headless: offscreen rendering through OSMesa (read when mujoco is imported)
+# headless: offscreen rendering through OSMesa (read when mujoco is imported). Only where the library exists: with
+# MUJOCO_GL=osmesa and no libOSMesa, `import mujoco` itself fails, and evaluation needs no rendering
+if "DISPLAY" not in os.environ and ctypes.util.find_library("OSMesa"):
     os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import argparse

@@ -19,7 +19,13 @@ class VideoRecorder:
     def __init__(self, env: G1RunEnv, width: int = 320, height: int = 240, every: int = 2) -> None:
         backend = env.backend
         self.model, self.data = backend.models[0], backend.datas[0]  # type: ignore[attr-defined]
-        self.renderer = mujoco.Renderer(self.model, height=height, width=width)
+        try:
+            self.renderer = mujoco.Renderer(self.model, height=height, width=width)
+        except Exception as err:  # no GL context: name what is missing instead of a GL backtrace
+            raise RuntimeError(
+                f"offscreen rendering is unavailable ({err}); without a display MuJoCo needs OSMesa "
+                "(Debian: apt install libosmesa6; play.py then sets MUJOCO_GL=osmesa)"
+            ) from err
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
         self.camera.trackbodyid = int(self.model.jnt_bodyid[0])

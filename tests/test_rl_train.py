@@ -3,6 +3,7 @@ that play.py loads and evaluates; the exported ONNX policy equals the torch poli
 
 from __future__ import annotations
 
+import ctypes.util
 import json
 import os
 import subprocess
@@ -90,6 +91,10 @@ def test_onnx_matches_torch_on_random_observations(run_dir, tmp_path):
         env.close()
 
 
+@pytest.mark.skipif(
+    "DISPLAY" not in os.environ and ctypes.util.find_library("OSMesa") is None,
+    reason="headless offscreen rendering needs OSMesa (Debian: libosmesa6)",
+)
 def test_play_cli_writes_a_video(run_dir, tmp_path):
     video = tmp_path / "run.gif"
     done = _run(
