@@ -127,8 +127,8 @@ class G1RunEnv(VecEnv):
         self.backend.step(targets.numpy())
         state = self.backend.state()
         self.episode_length_buf += 1
-        self._update_commands(state)
-        self.selection = self.reference.select(self.commands.vx)
+        if self._update_commands(state):  # new speeds: new gaits to follow
+            self.selection = self.reference.select(self.commands.vx)
         latch = self._advance_clock()
         self.tracking = self._track(state, latch)
         reward, log = self._rewards(state, targets)
@@ -164,7 +164,8 @@ class G1RunEnv(VecEnv):
             close()
 
     # ------------------------------------------------------------------------------------------ internals
-    def _update_commands(self, state: SimState) -> None:
+    def _update_commands(self, state: SimState) -> bool:
+        """Count the commands down, resample those due, steer the straight runners; True if any was resampled."""
         cmd, cfg = self.commands, self.cfg.commands
         cmd.time_left -= self.dt
         due = torch.nonzero(cmd.time_left <= 0).squeeze(1)
@@ -181,6 +182,7 @@ class G1RunEnv(VecEnv):
             vy, wz = straight_running(self.cfg.straight, cfg, lateral, lateral_rate, yaw - cmd.line_yaw, yaw_rate)
             cmd.vy = torch.where(steer, vy, cmd.vy)
             cmd.wz = torch.where(steer, wz, cmd.wz)
+        return len(due) > 0
 
     def _advance_clock(self) -> torch.Tensor:
         """Advance every running env's gait phase by Δt / (2 step duration); standing envs hold theirs. Returns

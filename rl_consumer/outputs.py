@@ -14,6 +14,7 @@ derivatives with ``p_ref`` held fixed. Two additions for the RL task, both ident
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 
@@ -48,6 +49,18 @@ class OutputLayout:
     @property
     def n(self) -> int:
         return len(self.names)
+
+    @cached_property
+    def turned_pairs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(x outputs, y outputs, group) of every planar pair the commands turn and shift, body pairs (group 0)
+        and swing-foot pairs (group 1) together, so one batched rotation serves both."""
+        pairs = torch.cat((self.body_xy, self.swing_xy))
+        return pairs[:, 0], pairs[:, 1], _groups(len(self.body_xy), len(self.swing_xy))
+
+    @cached_property
+    def turned_yaws(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(yaw outputs, group) of the body frames (group 0) and the swing foot (group 1)."""
+        return torch.cat((self.body_yaw, self.swing_yaw)), _groups(len(self.body_yaw), len(self.swing_yaw))
 
     @staticmethod
     def build(task: Task) -> OutputLayout:
@@ -99,6 +112,10 @@ class OutputLayout:
             body_yaw=torch.tensor([yaw[f] for f in body_frames if yaw[f] is not None], dtype=torch.long),
             swing_yaw=torch.tensor([yaw[swing_frame]] if yaw.get(swing_frame) is not None else [], dtype=torch.long),
         )
+
+
+def _groups(body: int, swing: int) -> torch.Tensor:
+    return torch.cat((torch.zeros(body, dtype=torch.long), torch.ones(swing, dtype=torch.long)))
 
 
 def _feature_index(out: OutputSpec, frames: list[str], joints: list[str], F: int) -> int:

@@ -171,23 +171,26 @@ def bend_for_commands(
     vy: torch.Tensor,
     wz: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """References adjusted for lateral velocity `vy` and yaw rate `wz` (stance frame), see the module text."""
-    y, yd = y.clone(), yd.clone()
+    """References adjusted for lateral velocity `vy` and yaw rate `wz` (stance frame), see the module text.
+
+    Body and swing foot differ only in their angle, shift and rates (columns 0 and 1 below), so all pairs turn in
+    one batched rotation."""
     swing_time = 2 * tau - T
-    groups = (
-        (layout.body_xy, layout.body_yaw, wz * tau, wz, vy * tau, vy),
-        (layout.swing_xy, layout.swing_yaw, wz * swing_time, 2 * wz, vy * swing_time, 2 * vy),
-    )
-    for pairs, yaws, psi, dpsi, lateral, dlateral in groups:
-        if len(pairs):
-            ix, iy = pairs[:, 0], pairs[:, 1]
-            c, s, rate = torch.cos(psi)[:, None], torch.sin(psi)[:, None], dpsi[:, None]
-            x0, y0, xd0, yd0 = y[:, ix], y[:, iy], yd[:, ix], yd[:, iy]
-            x_rot, y_rot = c * x0 - s * y0, s * x0 + c * y0
-            y[:, ix], y[:, iy] = x_rot, y_rot + lateral[:, None]
-            yd[:, ix] = c * xd0 - s * yd0 - rate * y_rot
-            yd[:, iy] = s * xd0 + c * yd0 + rate * x_rot + dlateral[:, None]
-        if len(yaws):
-            y[:, yaws] += psi[:, None]
-            yd[:, yaws] += dpsi[:, None]
+    psi = torch.stack((wz * tau, wz * swing_time), dim=1)  # [N, group]
+    dpsi = torch.stack((wz, 2 * wz), dim=1)
+    lateral = torch.stack((vy * tau, vy * swing_time), dim=1)
+    dlateral = torch.stack((vy, 2 * vy), dim=1)
+    y, yd = y.clone(), yd.clone()
+    ix, iy, group = layout.turned_pairs
+    if len(ix):
+        c, s, rate = torch.cos(psi)[:, group], torch.sin(psi)[:, group], dpsi[:, group]
+        x0, y0, xd0, yd0 = y[:, ix], y[:, iy], yd[:, ix], yd[:, iy]
+        x_rot, y_rot = c * x0 - s * y0, s * x0 + c * y0
+        y[:, ix], y[:, iy] = x_rot, y_rot + lateral[:, group]
+        yd[:, ix] = c * xd0 - s * yd0 - rate * y_rot
+        yd[:, iy] = s * xd0 + c * yd0 + rate * x_rot + dlateral[:, group]
+    yaws, yaw_group = layout.turned_yaws
+    if len(yaws):
+        y[:, yaws] += psi[:, yaw_group]
+        yd[:, yaws] += dpsi[:, yaw_group]
     return y, yd
