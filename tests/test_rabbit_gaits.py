@@ -370,3 +370,18 @@ def test_a_failed_warm_start_is_bridged_through_halfway_speeds(tmp_path: Path, m
     assert sorted(solved_at.values())[-1] == pytest.approx(1.7)
     checks, library = verify_library(out)
     assert library.names == ["v1_400", "v1_700"] and all(c.ok for c in checks), [c.failures for c in checks]
+
+
+def test_solve_iteration_limit_is_per_call():
+    """``max_iter`` caps one solve (the continuation's warm starts) without changing the solver's own limit."""
+    from hybridopt.solve.initial_guess import initial_guess
+    from hybridopt.solve.library import build
+    from hybridopt.solve.nlp import NLPSolver
+
+    _, _, tr = build(RUN)
+    solver = NLPSolver(tr.nlp)
+    x0, p = initial_guess(tr, 1.6), tr.parameters(1.6)
+    capped = solver.solve(x0, p, raise_on_failure=False, max_iter=3)
+    assert capped.status == "Maximum_Iterations_Exceeded" and capped.iterations == 3
+    full = solver.solve(x0, p, raise_on_failure=False)
+    assert full.converged and full.iterations > 3
