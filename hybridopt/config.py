@@ -186,8 +186,7 @@ def _period(root: Section, system: HybridSystem) -> str | float:
         raise root.error("period", f"expected one of {', '.join(PERIODS)} or a duration in seconds, got {value!r}")
     if isinstance(value, str):
         return value
-    lo = sum(d.duration[0] for d in system.domains)
-    hi = sum(d.duration[1] for d in system.domains)
+    lo, hi = system.duration_range
     if not lo <= value <= hi:
         raise root.error("period", f"{value} s is outside the domains' total duration range [{lo:g}, {hi:g}] s")
     return float(value)

@@ -342,8 +342,9 @@ def verify_library(path: str | Path, robot_file: str | Path | None = None) -> tu
 
         mj = build_mujoco_model(robot)
         mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
-    checks = [check_gait(robot, problem, library.gait(name), mujoco_model=mj) for name in library.names]
-    check_library_period(problem, [library.gait(name).data for name in library.names], checks)
+    gaits = [library.gait(name) for name in library.names]
+    checks = [check_gait(robot, problem, gait, mujoco_model=mj) for gait in gaits]
+    check_library_period(problem, [gait.data for gait in gaits], checks)
     if library.standing is not None:
         if problem.standing_file is None:
             raise ValueError(f"{path}: has a standing pose but its problem names no standing problem file")

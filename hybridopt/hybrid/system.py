@@ -31,6 +31,11 @@ class HybridSystem:
         if len(set(names)) != len(names):
             raise ValueError(f"domain names must be unique, got {names}")
 
+    @property
+    def duration_range(self) -> tuple[float, float]:
+        """Least and greatest half-gait duration the domains' duration bounds allow, s."""
+        return sum(d.duration[0] for d in self.domains), sum(d.duration[1] for d in self.domains)
+
     def check_contacts(self, contact_names: set[str], mirrored: dict[str, str]) -> None:
         """Every contact exists, guards and resets are consistent with the contact sets they connect."""
         for i, (domain, transition) in enumerate(zip(self.domains, self.transitions, strict=True)):

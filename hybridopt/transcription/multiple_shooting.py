@@ -289,8 +289,7 @@ class GaitTranscription:
             # the half-gait duration, pinned per solve through this row's bounds (:meth:`bounds`); between the
             # domains' bounds it is inactive, which is how the cold gait of a "constant" library solves
             self.period_row = nlp.n_constraints
-            lo = sum(dv.domain.duration[0] for dv in self.domains)
-            hi = sum(dv.domain.duration[1] for dv in self.domains)
+            lo, hi = self.system.duration_range
             nlp.constrain("period", "half_gait", total, lb=lo, ub=hi)
         self._clearance()
 
