@@ -83,27 +83,30 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> d
         spent[0] += time.perf_counter() - t0
 
     env.backend.step = timed_backend_step  # type: ignore[method-assign]
+    # rsl-rl's runner collects rollouts under inference mode (no autograd bookkeeping per operation): the env is
+    # timed the way training calls it
     try:
-        for _ in range(3):
-            env.step(actions)  # warm up
-        for _ in range(blocks):
-            spent[0] = t_env = t_raw = 0.0
-            replay = []
-            for _ in range(steps):
-                replay.append(snapshot(env))
-                t0 = time.perf_counter()
-                env.step(actions)
-                t_env += time.perf_counter() - t0
-            env_times.append(t_env)
-            physics_times.append(spent[0])
-            after = snapshot(env)
-            for states in replay:
-                restore(env, states, forward=False)
-                t0 = time.perf_counter()
-                raw_step(env)
-                t_raw += time.perf_counter() - t0
-            raw_times.append(t_raw)
-            restore(env, after, forward=True)
+        with torch.inference_mode():
+            for _ in range(3):
+                env.step(actions)  # warm up
+            for _ in range(blocks):
+                spent[0] = t_env = t_raw = 0.0
+                replay = []
+                for _ in range(steps):
+                    replay.append(snapshot(env))
+                    t0 = time.perf_counter()
+                    env.step(actions)
+                    t_env += time.perf_counter() - t0
+                env_times.append(t_env)
+                physics_times.append(spent[0])
+                after = snapshot(env)
+                for states in replay:
+                    restore(env, states, forward=False)
+                    t0 = time.perf_counter()
+                    raw_step(env)
+                    t_raw += time.perf_counter() - t0
+                raw_times.append(t_raw)
+                restore(env, after, forward=True)
     finally:
         env.close()
     t_env, t_raw = statistics.median(env_times), statistics.median(raw_times)

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 import torch
 
-from rl_consumer.spatial import quat_wxyz_to_matrix
+from rl_consumer.spatial import quat_wxyz_to_matrix_numpy
 
 _W = mujoco.mjtWarning
 _BAD = [int(w) for w in (_W.mjWARN_BADQACC, _W.mjWARN_BADQPOS, _W.mjWARN_BADQVEL)]
@@ -115,12 +115,12 @@ class _SensorIndex:
 
         sites = [model.site(i).name for i in range(model.nsite)]
         k = [int(t) for t in _FRAME_SENSORS]
-        self.pos = torch.from_numpy(np.stack([cols(f"{s}:{k[0]}") for s in sites]))
-        self.quat = torch.from_numpy(np.stack([cols(f"{s}:{k[1]}") for s in sites]))
-        self.vel = torch.from_numpy(np.stack([np.r_[cols(f"{s}:{k[2]}"), cols(f"{s}:{k[3]}")] for s in sites]))
-        self.com, self.com_vel = torch.from_numpy(cols("com")), torch.from_numpy(cols("com_vel"))
-        self.foot_force = torch.from_numpy(np.stack([cols(f"foot{i}")[1:4] for i in range(2)]))
-        self.foot_found = torch.from_numpy(np.array([cols(f"foot{i}")[0] for i in range(2)]))
+        self.pos = np.stack([cols(f"{s}:{k[0]}") for s in sites])
+        self.quat = np.stack([cols(f"{s}:{k[1]}") for s in sites])
+        self.vel = np.stack([np.r_[cols(f"{s}:{k[2]}"), cols(f"{s}:{k[3]}")] for s in sites])
+        self.com, self.com_vel = cols("com"), cols("com_vel")
+        self.foot_force = np.stack([cols(f"foot{i}")[1:4] for i in range(2)])
+        self.foot_found = np.array([cols(f"foot{i}")[0] for i in range(2)])
         self.robot_found = int(cols("robot_contacts")[0])
 
 
@@ -164,14 +164,17 @@ class MujocoCpuBackend:
         self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
         self._ctrl = np.zeros((n, model.nu))
         # MjData's arrays are numpy views of its C buffers, which live as long as the MjData: the whole batch is
-        # read with one stack per field after a step, no Python per environment inside the threads
+        # read with one concatenation per field into the (flat) batch array after a step, no Python per
+        # environment inside the threads (np.stack costs 2-4x as much: it reshapes every view in Python first)
+        self._counts = np.zeros((n, len(self.datas[0].warning.number)), dtype=self.datas[0].warning.number.dtype)
         self._views = [
             (self._qpos, [d.qpos for d in self.datas]),
             (self._qvel, [d.qvel for d in self.datas]),
             (self._sensors, [d.sensordata for d in self.datas]),
             (self._force, [d.actuator_force for d in self.datas]),
+            (self._counts, [d.warning.number for d in self.datas]),
         ]
-        self._warning_views = [d.warning.number for d in self.datas]
+        self._state: SimState | None = None
 
     # ------------------------------------------------------------------------------------------ interface
     def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -181,7 +184,7 @@ class MujocoCpuBackend:
             d.qpos[:], d.qvel[:] = qpos[row], qvel[row]
             d.ctrl[:] = qpos[row][7:]  # hold the reset pose until the first action
             mujoco.mj_forward(m, d)
-        self._read()  # mj_resetData cleared the reset envs' warning counts: their new state is not a divergence
+        self._read(env_ids)  # mj_resetData cleared their warning counts: their new state is not a divergence
         self._check()
 
     def step(self, ctrl: np.ndarray) -> None:
@@ -194,25 +197,28 @@ class MujocoCpuBackend:
         self._check()
 
     def state(self) -> SimState:
-        ix = self.index
-        qpos, qvel = torch.from_numpy(self._qpos), torch.from_numpy(self._qvel)
-        sensors = torch.from_numpy(self._sensors)
-        rots = quat_wxyz_to_matrix(torch.cat((qpos[:, None, 3:7], sensors[:, ix.quat]), dim=1))
-        found = sensors[:, ix.foot_found].sum(1)
-        return SimState(
-            qpos=qpos,
-            qvel=qvel,
-            base_rot=rots[:, 0],
-            site_pos=sensors[:, ix.pos],
-            site_rot=rots[:, 1:],
-            site_vel=sensors[:, ix.vel],
-            com_pos=sensors[:, ix.com],
-            com_vel=sensors[:, ix.com_vel],
-            foot_force=torch.linalg.vector_norm(sensors[:, ix.foot_force], dim=-1),
-            actuator_force=torch.from_numpy(self._force),
-            illegal_contact=sensors[:, ix.robot_found] > found,
-            unstable=torch.from_numpy(self._bad | self._invalid),
-        )
+        """Assembled in numpy (the data's own library, and a fraction of torch's cost per call on one step's
+        small arrays), handed over as tensors sharing its memory; once per step, reset or push."""
+        if self._state is None:
+            ix, sensors = self.index, self._sensors
+            rots = quat_wxyz_to_matrix_numpy(np.concatenate((self._qpos[:, None, 3:7], sensors[:, ix.quat]), axis=1))
+            found = sensors[:, ix.foot_found].sum(1)
+            t = torch.from_numpy
+            self._state = SimState(
+                qpos=t(self._qpos),
+                qvel=t(self._qvel),
+                base_rot=t(rots[:, 0]),
+                site_pos=t(sensors[:, ix.pos]),
+                site_rot=t(rots[:, 1:]),
+                site_vel=t(sensors[:, ix.vel]),
+                com_pos=t(sensors[:, ix.com]),
+                com_vel=t(sensors[:, ix.com_vel]),
+                foot_force=t(np.linalg.norm(sensors[:, ix.foot_force], axis=-1)),
+                actuator_force=t(self._force),
+                illegal_contact=t(sensors[:, ix.robot_found] > found),
+                unstable=t(self._bad | self._invalid),
+            )
+        return self._state
 
     def set_params(self, env_ids: np.ndarray, params: PhysicsParams) -> None:
         nominal = self._nominal
@@ -237,7 +243,7 @@ class MujocoCpuBackend:
             d = self.datas[i]
             d.qvel[0:3] += dv[row]
             mujoco.mj_forward(self.models[i], d)  # the next mj_step2 needs velocity terms of the pushed state
-        self._read()
+        self._read(env_ids)
         self._check()
 
     def close(self) -> None:
@@ -259,9 +265,15 @@ class MujocoCpuBackend:
                 mujoco.mj_step2(m, d)
                 mujoco.mj_step1(m, d)
 
-    def _read(self) -> None:
+    def _read(self, env_ids: np.ndarray | None = None) -> None:
+        """Copy the batch out of the MjData (only rows `env_ids` where only those changed)."""
+        self._state = None
         for out, views in self._views:
-            np.stack(views, out=out)
-        count = np.stack(self._warning_views)[:, _BAD].sum(1)  # MuJoCo resets a diverging state, counts a warning
+            if env_ids is None:
+                np.concatenate(views, out=out.reshape(-1))
+            else:
+                for i in env_ids:
+                    out[i] = views[i]
+        count = self._counts[:, _BAD].sum(1)  # MuJoCo resets a diverging state, counts a warning
         self._bad = count > self._warnings
         self._warnings = count

@@ -41,10 +41,11 @@ class Tracking:
     y: torch.Tensor  # [N, n_out] measured outputs
     ydot: torch.Tensor
     V: torch.Tensor  # [N] CLF value
+    frame: torch.Tensor  # [N, 3, 3] Rz(heading): world row vectors @ frame = stance-frame components
 
     def assign(self, ids: torch.Tensor, other: Tracking) -> None:
         self.ref.assign(ids, other.ref)
-        self.y[ids], self.ydot[ids], self.V[ids] = other.y, other.ydot, other.V
+        self.y[ids], self.ydot[ids], self.V[ids], self.frame[ids] = other.y, other.ydot, other.V, other.frame
 
 
 class G1RunEnv(VecEnv):
@@ -209,14 +210,16 @@ class G1RunEnv(VecEnv):
             R = state.site_rot[rows, sites]
             offset = ref.y[rows, self.layout.stance_yaw] if self.layout.stance_yaw >= 0 else 0.0
             self.heading[target] = torch.atan2(R[:, 1, 0], R[:, 0, 0]) - offset
-        y, yd = measure(self.layout, state, ref.right, self.p_ref[every], self.heading[every])
+        heading = self.heading[every]
+        frame = yaw_rotation(heading)
+        y, yd = measure(self.layout, state, ref.right, self.p_ref[every], heading, frame)
         e, e_dot = errors(ref.y, ref.ydot, y, yd, self.layout.is_angle)
-        return Tracking(ref, y, yd, clf_value_blocks(e, e_dot, self.clf.blocks))
+        return Tracking(ref, y, yd, clf_value_blocks(e, e_dot, self.clf.blocks), frame)
 
     def _observe(self, state: SimState) -> TensorDict:
         tr, R = self.tracking, state.base_rot
         feet = state.site_vel[:, self.foot_sites].unflatten(-1, (2, 3))  # [N, foot, (angular, linear), 3]
-        feet = (feet @ yaw_rotation(self.heading)[:, None])[:, :, [1, 0]].flatten(2)  # stance frame, (lin, ang)
+        feet = (feet @ tr.frame[:, None])[:, :, [1, 0]].flatten(2)  # stance frame, (lin, ang)
         right = tr.ref.right[:, None]
         x = obs_terms.ObsInputs(
             ang_vel_b=state.qvel[:, 3:6],
@@ -276,7 +279,7 @@ class G1RunEnv(VecEnv):
         means = stacked.mean(dim=1)
         running = ~self.commands.standing
         vx = (state.base_rot[:, :, 0] * state.qvel[:, 0:3]).sum(1)  # forward speed in the base frame
-        log: dict = {f"Reward/{k}": means[i] for i, k in enumerate(terms)}
+        log: dict = {f"Reward/{k}": mean for k, mean in zip(terms, means.unbind(), strict=True)}
         log["Metrics/V"] = V.mean()
         log["Metrics/clf_decay_violation"] = ((V_dot + clf.decay_rate * V) > 0).float().mean()
         log["Metrics/reference_flight"] = ref.in_flight.float().mean()

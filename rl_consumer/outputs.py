@@ -142,14 +142,20 @@ def _mirror_sign(out: OutputSpec, robot, qidx) -> float:
 
 
 def measure(
-    layout: OutputLayout, state: SimState, right: torch.Tensor, p_ref: torch.Tensor, heading: torch.Tensor
+    layout: OutputLayout,
+    state: SimState,
+    right: torch.Tensor,
+    p_ref: torch.Tensor,
+    heading: torch.Tensor,
+    frame: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Measured outputs y and rates ẏ [N, n_out] for stance side `right` [N] (bool), stance reference point
-    `p_ref` [N, 3] and stance-frame heading [N]."""
-    sites = torch.where(right[:, None], layout.frame_sites[1], layout.frame_sites[0])  # [N, F]
+    `p_ref` [N, 3] and stance-frame heading [N]; `frame` = yaw_rotation(heading) where the caller has it."""
+    side = right.long()  # row of the index maps: 0 left stance, 1 right stance
+    sites = layout.frame_sites.index_select(0, side)  # [N, F]
     rows = torch.arange(len(sites))[:, None]
-    turn = yaw_rotation(-heading)  # [N, 3, 3]: world → stance frame
-    turn_t = turn.transpose(1, 2)  # row vectors: v' = v @ turnᵀ
+    turn_t = yaw_rotation(heading) if frame is None else frame  # row vectors: v' = v @ turnᵀ
+    turn = turn_t.transpose(1, 2)  # [N, 3, 3]: world → stance frame
     points = torch.cat((state.com_pos[:, None], state.site_pos[rows, sites]), dim=1) - p_ref[:, None]  # [N, 1+F, 3]
     vel = state.site_vel[rows, sites]  # [N, F, 6] (angular, linear)
     rates = torch.cat((state.com_vel[:, None], vel[..., 3:], vel[..., :3]), dim=1)  # [N, 1+2F, 3]
@@ -157,11 +163,10 @@ def measure(
     rpy = rpy_from_matrix(R)  # [N, F, 3]
     points, rates = (points @ turn_t).flatten(1), rates @ turn_t
     F = sites.shape[1]
-    joints = torch.where(right[:, None], layout.joint_qpos[1], layout.joint_qpos[0])
-    joint_rates = torch.where(right[:, None], layout.joint_qvel[1], layout.joint_qvel[0])
+    joints, joint_rates = layout.joint_qpos.index_select(0, side), layout.joint_qvel.index_select(0, side)
     y_feat = torch.cat((points, rpy.flatten(1), state.qpos.gather(1, joints)), dim=1)
     yd_feat = torch.cat(
         (rates[:, : 1 + F].flatten(1), rpy_rates(rpy, rates[:, 1 + F :]).flatten(1), state.qvel.gather(1, joint_rates)),
         dim=1,
     )
-    return y_feat[:, layout.index], yd_feat[:, layout.index]
+    return y_feat.index_select(1, layout.index), yd_feat.index_select(1, layout.index)

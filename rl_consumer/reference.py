@@ -52,6 +52,7 @@ class GaitSelection:
     w: torch.Tensor  # [N]
     durations: torch.Tensor  # [N, n_domains] s
     step_duration: torch.Tensor  # [N] s
+    ends: torch.Tensor  # [N, n_domains] s: when each domain ends
 
     def rows(self, ids: torch.Tensor) -> GaitSelection:
         return GaitSelection(**{f.name: getattr(self, f.name)[ids] for f in fields(self)})
@@ -89,8 +90,10 @@ class TorchGaitLibrary:
             for j in range(k, degree + 1):
                 T[k, j] = math.comb(degree, k) * math.comb(degree - k, j - k) * (-1) ** (j - k)
         monomial = self.bezier @ torch.tensor(T, dtype=dtype)  # [G, nd, n, M+1]
-        self.monomial = monomial
-        self.monomial_d = monomial[..., 1:] * self._powers[1:]  # d/ds
+        derivative = torch.zeros_like(monomial)
+        derivative[..., :-1] = monomial[..., 1:] * self._powers[1:]  # d/ds in the same powers of s
+        # value and slope coefficients side by side: one gather and one product per evaluation serve both
+        self.coefficients = torch.stack((monomial, derivative), dim=-2)  # [G, nd, n, 2, M+1]
         standing = library.standing
         if standing is not None:  # a stored standing pose: its (first domain's) curve at s = 0
             self.standing_y = torch.tensor(np.asarray(standing.bezier)[0, :, 0], dtype=dtype)
@@ -105,12 +108,12 @@ class TorchGaitLibrary:
         if not self.interpolate:
             i = torch.argmin(torch.abs(self.speeds[None, :] - v[:, None]), dim=1)
             durations = self.durations[i]
-            return GaitSelection(i, i, torch.zeros_like(v), durations, durations.sum(1))
+            return GaitSelection(i, i, torch.zeros_like(v), durations, durations.sum(1), torch.cumsum(durations, 1))
         v = v.clamp(self.speeds[0], self.speeds[-1])
         i = (torch.searchsorted(self.speeds, v, right=True) - 1).clamp(0, len(self.speeds) - 2)
         w = (v - self.speeds[i]) / (self.speeds[i + 1] - self.speeds[i])
         durations = torch.lerp(self.durations[i], self.durations[i + 1], w[:, None])
-        return GaitSelection(i, i + 1, w, durations, durations.sum(1))
+        return GaitSelection(i, i + 1, w, durations, durations.sum(1), torch.cumsum(durations, 1))
 
     # ---------------------------------------------------------------------------------- evaluation
     def step_desired(
@@ -120,21 +123,20 @@ class TorchGaitLibrary:
         [0, 1] (wrapped like Gait.domain_phase); equals ``GaitLibrary.nearest/interpolate(v).desired(phase)``."""
         sel = speed if isinstance(speed, GaitSelection) else self.select(speed)
         p = step_phase.to(self.dtype)
-        p = torch.where((p < 0) | (p > 1), torch.remainder(p, 1.0), p)
-        ends = torch.cumsum(sel.durations, dim=1)
+        return self._desired(sel, torch.where((p < 0) | (p > 1), torch.remainder(p, 1.0), p))
+
+    def _desired(self, sel: GaitSelection, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`step_desired` at step phases already in [0, 1]."""
         t = p * sel.step_duration
-        dom = torch.searchsorted(ends, t[:, None], right=True).squeeze(1).clamp(max=ends.shape[1] - 1)
-        T = sel.durations.gather(1, dom[:, None]).squeeze(1)
-        s = ((t - ends.gather(1, dom[:, None]).squeeze(1) + T) / T).clamp(0.0, 1.0)
-        a, a_d = self.monomial[sel.lo, dom], self.monomial_d[sel.lo, dom]  # [N, n, M+1], [N, n, M]
+        dom = torch.searchsorted(sel.ends, t[:, None], right=True).clamp(max=sel.ends.shape[1] - 1)  # [N, 1]
+        T = sel.durations.gather(1, dom).squeeze(1)
+        s = ((t - sel.ends.gather(1, dom).squeeze(1) + T) / T).clamp(0.0, 1.0)
+        dom = dom.squeeze(1)
+        c = self.coefficients[sel.lo, dom]  # [N, n, 2, M+1]
         if self.interpolate:
-            w = sel.w[:, None, None]
-            a = torch.lerp(a, self.monomial[sel.hi, dom], w)
-            a_d = torch.lerp(a_d, self.monomial_d[sel.hi, dom], w)
-        S = s[:, None, None] ** self._powers  # [N, 1, M+1]
-        y = (a * S).sum(-1)
-        dyds = (a_d * S[..., :-1]).sum(-1)
-        return y, dyds / T[:, None], dom
+            c = torch.lerp(c, self.coefficients[sel.hi, dom], sel.w[:, None, None, None])
+        values = (c * s[:, None, None, None] ** self._powers).sum(-1)  # [N, n, (y, dy/ds)]
+        return values[..., 0], values[..., 1] / T[:, None], dom
 
     def evaluate(
         self,
@@ -150,15 +152,15 @@ class TorchGaitLibrary:
         p = phase.to(self.dtype)
         second = p >= 0.5
         right = second & ~standing
-        step_phase = torch.where(second, 2 * p - 1, 2 * p)
-        y, yd, dom = self.step_desired(sel, step_phase)
+        step_phase = torch.where(second, 2 * p - 1, 2 * p)  # in [0, 1) for phases in [0, 1)
+        y, yd, dom = self._desired(sel, step_phase)
         sign = torch.where(right[:, None], self.sign, 1.0)
         y, yd = y * sign, yd * sign
         tau = step_phase * sel.step_duration
         if vy is not None and wz is not None and bool((vy != 0).any() | (wz != 0).any()):
             y, yd = bend_for_commands(self.layout, y, yd, tau, sel.step_duration, vy.to(self.dtype), wz.to(self.dtype))
-        y = torch.where(standing[:, None], self.standing_y, y)
-        yd = torch.where(standing[:, None], 0.0, yd)
+        stand = standing[:, None]
+        y, yd = torch.where(stand, self.standing_y, y), torch.where(stand, 0.0, yd)
         return Reference(y, yd, right, self.flight[dom] & ~standing, tau, sel.step_duration)
 
 
@@ -184,7 +186,7 @@ def bend_for_commands(
     ix, iy, group = layout.turned_pairs
     if len(ix):
         c, s, rate = torch.cos(psi)[:, group], torch.sin(psi)[:, group], dpsi[:, group]
-        x0, y0, xd0, yd0 = y[:, ix], y[:, iy], yd[:, ix], yd[:, iy]
+        x0, y0, xd0, yd0 = y.index_select(1, ix), y.index_select(1, iy), yd.index_select(1, ix), yd.index_select(1, iy)
         x_rot, y_rot = c * x0 - s * y0, s * x0 + c * y0
         y[:, ix], y[:, iy] = x_rot, y_rot + lateral[:, group]
         yd[:, ix] = c * xd0 - s * yd0 - rate * y_rot
