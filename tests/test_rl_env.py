@@ -121,6 +121,26 @@ def test_fall_terminates_without_time_out(env):
     assert env.backend.datas[2].qpos[2] > 0.5  # reset, standing again
 
 
+def test_state_equals_every_mjdata_after_partial_resets_and_pushes(env):
+    """A reset or a push copies only its own rows out of MuJoCo, and the state is assembled once per change:
+    after both, the batch must still hold exactly what every MjData holds."""
+    backend = env.backend
+    env.step(torch.zeros(N, env.num_actions))
+    before = backend.state()
+    qpos = env.task.default_qpos.copy()
+    qpos[0] += 0.3
+    backend.reset(np.array([1]), qpos[None], np.zeros((1, env.task.model.nv)))
+    backend.add_base_velocity(np.array([3]), np.array([[0.5, 0.0, 0.0]]))
+    state = backend.state()
+    assert state is not before and state is backend.state()  # reassembled after the change, then reused
+    for i, d in enumerate(backend.datas):
+        assert np.array_equal(state.qpos[i].numpy(), d.qpos) and np.array_equal(state.qvel[i].numpy(), d.qvel)
+        assert np.array_equal(state.actuator_force[i].numpy(), d.actuator_force)
+        assert np.allclose(state.site_pos[i].numpy(), d.site_xpos, atol=1e-12)
+        assert np.allclose(state.site_rot[i].numpy(), d.site_xmat.reshape(-1, 3, 3), atol=1e-9)
+    assert state.qpos[1, 0] == pytest.approx(qpos[0]) and state.qvel[3, 0] > 0.4
+
+
 def test_low_base_is_a_fall(library):
     env = G1RunEnv(_config(library, terminations__min_base_height=5.0))
     try:
