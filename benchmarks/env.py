@@ -1,15 +1,17 @@
 """Policy steps per second of the G1 running environment against raw MuJoCo stepping, measured in the same run.
 
-For 1, 16 and 64 environments: `env.step` (physics + state read + reference, outputs, CLF rewards,
-observations, resets) beside stepping the very same MjModel/MjData objects on the same thread pool with nothing
-but `mj_step` (decimation 4, 200 Hz). Blocks alternate between the two; the raw block replays, step by step, the
-states the env block went through (mj_setState, untimed), so both simulate the same contacts under the same
-machine load. The median block is reported. Overhead = env time / raw time - 1 (target ≤ 25%); "read" is the
-backend's share beyond mj_step (state copies), "torch" the rest (reference, outputs, rewards, observations,
-resets). Two regimes: episodes never end (steady state), and falls end them (zero actions: the robots fall
-within a second, so the env pays for resets, randomization draws and reset-state evaluation every step).
+For 1, 16, 64 and 128 environments: `env.step` (physics + state read + reference, outputs, CLF rewards, observations,
+resets; under inference mode, as rsl-rl's runner calls it) beside stepping the very same MjModel/MjData objects on the
+same thread pool with nothing but `mj_step` (decimation 4, 200 Hz). Blocks alternate between the two; the raw block
+replays, step by step, the states the env block went through (mj_setState, untimed), so both simulate the same
+contacts under the same machine load. The median block is reported. Overhead = env time / raw time - 1 (target ≤ 25%);
+"read" is the backend's share beyond mj_step (state copies), "torch" the rest (reference, outputs, rewards,
+observations, resets). Two regimes: episodes never end (steady state), and falls end them (zero actions: the robots
+fall within a second, so the env pays for resets, randomization draws and reset-state evaluation every step). The
+env's own work per step (a few hundred small tensor operations) hardly depends on the batch size, so its share falls
+as the batch grows: one environment is all overhead, a training batch much less.
 
-    python benchmarks/env.py [--envs 1 16 64] [--steps 50] [--blocks 5] [--library PATH]
+    python benchmarks/env.py [--envs 1 16 64 128] [--steps 50] [--blocks 5] [--library PATH]
 """
 
 from __future__ import annotations
@@ -122,7 +124,7 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> d
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64])
+    p.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64, 128])
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--blocks", type=int, default=5)
     p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per core)")

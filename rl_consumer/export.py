@@ -7,6 +7,7 @@ without this code (as mjlab's exporter does).
 
 from __future__ import annotations
 
+import inspect
 import json
 from pathlib import Path
 
@@ -53,11 +54,19 @@ def metadata(env: G1RunEnv) -> dict:
     }
 
 
+def _onnx_module(policy: torch.nn.Module) -> torch.nn.Module:
+    """rsl-rl's ONNX wrapper of the actor: 5.x takes a (required, in some releases) ``verbose`` flag, 6.x none."""
+    as_onnx = policy.as_onnx  # type: ignore[operator]
+    if "verbose" in inspect.signature(as_onnx).parameters:
+        return as_onnx(verbose=False)
+    return as_onnx()
+
+
 def export_onnx(policy: torch.nn.Module, env: G1RunEnv, out_dir: str | Path, name: str = "policy") -> tuple[Path, Path]:
     """Write <name>.onnx (input "obs" [batch, n_obs], output "actions") and <name>.json."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    model = policy.as_onnx(verbose=False)  # type: ignore[operator]
+    model = _onnx_module(policy)
     model.to("cpu").eval()
     onnx_path = out / f"{name}.onnx"
     torch.onnx.export(

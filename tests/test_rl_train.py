@@ -111,13 +111,14 @@ def test_play_cli_writes_a_video(run_dir, tmp_path):
 
 
 def test_resume_continues_from_the_checkpoint(run_dir, tmp_path):
-    from rl_consumer.train import train
+    from rl_consumer.train import latest_checkpoint, train
 
     cfg = load_train_config(run_dir / "model_1.pt")
     cfg.iterations = 1
     out = train(cfg, resume=str(run_dir / "model_1.pt"), log_dir=tmp_path / "resumed")
     before = torch.load(run_dir / "model_1.pt", weights_only=False)["actor_state_dict"]
-    after = torch.load(out / "model_1.pt", weights_only=False)["actor_state_dict"]  # rsl-rl keeps the index
+    # the resumed run's own checkpoint (its index: the loaded one in rsl-rl 5.x, the next one in 6.x)
+    after = torch.load(latest_checkpoint(out), weights_only=False)["actor_state_dict"]
     samples = cfg.num_steps_per_env * cfg.env.num_envs
     assert int(after["obs_normalizer.count"]) == int(before["obs_normalizer.count"]) + samples  # continued
     assert not torch.equal(after["mlp.0.weight"], before["mlp.0.weight"])  # and trained on
