@@ -25,7 +25,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
 def _cmd_solve(args: argparse.Namespace) -> int:
     from hybridopt.solve.library import solve_problem
 
-    solve_problem(args.config, output=args.output, speeds=args.speeds)
+    solve_problem(args.config, output=args.output, speeds=args.speeds, start_from=args.start_from)
     return 0
 
 
@@ -140,6 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("config", help="problem file, e.g. robots/rabbit/walk.yaml")
     solve.add_argument("-o", "--output", help="output .h5 (default: the problem file's 'output')")
     solve.add_argument("--speeds", type=float, nargs="+", help="solve these speeds (m/s) instead of the file's list")
+    solve.add_argument(
+        "--start-from",
+        metavar="LIBRARY.h5",
+        help="start the first speed from the nearest gait of this library (same robot, domains, nodes and outputs; "
+        "e.g. the previous output after editing costs or bounds) instead of the cold start",
+    )
     solve.set_defaults(func=_cmd_solve)
 
     inspect = sub.add_parser(

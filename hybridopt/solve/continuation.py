@@ -116,13 +116,16 @@ def solve_library(
     ipopt: dict | None = None,
     log: TextIO | str | None = "stdout",
     guess: Callable[[GaitTranscription, float], np.ndarray] = initial_guess,
+    start: tuple[np.ndarray, str] | None = None,
 ) -> ContinuationReport:
     """Solve every speed in order; raise :class:`SolveError` (naming gait, groups and nodes) on the first failure.
 
     ``log`` receives the progress table: "stdout" (the default, looked up at call time), a stream, or None.
+    ``start`` (a decision vector and where it came from, see :mod:`hybridopt.solve.seed`) replaces the cold start
+    of the first speed; if IPOPT does not converge from it, the cold start follows.
     """
     log = sys.stdout if log == "stdout" else log
-    start = time.perf_counter()
+    began = time.perf_counter()
     solver = NLPSolver(tr.nlp, ipopt)
     report = ContinuationReport(
         build_time_s=solver.build_time_s, n_variables=tr.nlp.n_variables, n_constraints=tr.nlp.n_constraints
@@ -176,7 +179,16 @@ def solve_library(
     for speed in speeds:
         p = tr.parameters(speed)
         bounds = tr.bounds(solver.bounds, period)
-        if previous is None:
+        if previous is None and start is not None:
+            result = solver.solve(start[0], p, raise_on_failure=False, bounds=bounds)
+            if log:
+                state = f"{result.status}, {result.iterations} iterations"
+                print(f"  started from {start[1]}: {state}", file=log, flush=True)
+            if not result.converged:
+                guess_start = time.perf_counter()
+                result = _accumulate(result, cold(speed, bounds))
+                report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
+        elif previous is None:
             guess_start = time.perf_counter()
             result = cold(speed, bounds)
             report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
@@ -202,7 +214,7 @@ def solve_library(
         report.function_times_s.append(result.function_time_s)
         report.iterations.append(result.iterations)
         previous, previous_speed = result, speed
-    report.wall_time_s = time.perf_counter() - start
+    report.wall_time_s = time.perf_counter() - began
     if log:
         times = np.array(report.solve_times_s)
         print(

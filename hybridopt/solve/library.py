@@ -7,9 +7,10 @@ from pathlib import Path
 from typing import TextIO
 
 from hybridopt.config import ProblemConfig, check_against_robot, library_header, load_problem
-from hybridopt.gaitlib import write_library
+from hybridopt.gaitlib import GaitLibrary, write_library
 from hybridopt.model.robot import Robot, load_robot
 from hybridopt.solve.continuation import ContinuationReport, solve_library
+from hybridopt.solve.seed import seed_from_library
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 
 
@@ -25,14 +26,25 @@ def solve_problem(
     output: str | Path | None = None,
     speeds: list[float] | None = None,
     log: TextIO | str | None = "stdout",
+    start_from: str | Path | None = None,
 ) -> tuple[Path, ContinuationReport]:
-    """Solve every gait, then write the library atomically; a failure raises and writes nothing."""
+    """Solve every gait, then write the library atomically; a failure raises and writes nothing.
+
+    ``start_from``: a gait library of the same problem layout whose gait nearest the first speed replaces the cold
+    start (see :mod:`hybridopt.solve.seed`); it is read completely before anything is solved or written, so it may
+    be the output file itself.
+    """
     log = sys.stdout if log == "stdout" else log
     robot, config, tr = build(config_path)
     path = Path(output) if output else config.output_path
     if path is None:
         raise ValueError(f"{config.file}: no output path (give -o or set 'output' in the problem file)")
-    report = solve_library(tr, list(speeds or config.speeds), config.ipopt, log=log)
+    speeds = list(speeds or config.speeds)
+    start = None
+    if start_from is not None:
+        x0, name = seed_from_library(tr, GaitLibrary.open(start_from), speeds[0])
+        start = (x0, f"{start_from}:{name}")
+    report = solve_library(tr, speeds, config.ipopt, log=log, start=start)
     standing = None
     if config.standing_file is not None:
         _, stand_config, stand_tr = build(config.standing_file)

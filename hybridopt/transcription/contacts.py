@@ -140,3 +140,8 @@ class ContactModel:
         if self.patch:
             return np.concatenate([R @ w[:3], R @ w[3:]])
         return w
+
+    def local_wrench(self, R: np.ndarray, world: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`world_wrench`: λ (this model's rows) of a stored world-aligned wrench."""
+        w = np.concatenate([R.T @ world[:3], R.T @ world[3:]]) if self.patch else np.asarray(world, float)
+        return w[self.rows]
