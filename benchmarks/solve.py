@@ -7,9 +7,11 @@ warm-started from the previous one. The whole library is solved ``--repeat`` tim
 
 The G1 running library (20 gaits, 3.0 → 1.1 m/s, 27 outputs) is solved once (minutes): its cold start at the fastest
 speed (the relaxed problem's build and solve, then the full problem), the warm-started gaits, and the whole library
-with its build, against the issue's targets on a 2-core machine.
+with its build, against the issue's targets on a 2-core machine; with ``--g1-start-from`` also the re-solve that
+starts from a stored library instead of the cold start.
 
     python benchmarks/solve.py [--problem robots/rabbit/walk.yaml] [--repeat 3] [--g1 | --no-g1] [--ipopt k=v ...]
+                               [--g1-start-from library/g1_run.h5]
 """
 
 from __future__ import annotations
@@ -21,8 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridopt.gaitlib import GaitLibrary
 from hybridopt.solve.continuation import solve_library
 from hybridopt.solve.library import build
+from hybridopt.solve.seed import seed_from_library
 
 ROOT = Path(__file__).resolve().parents[1]
 PUBLISHED = [("FROST (published, i7-3770, ma57)", 6.9), ("CasADi-FROST (published)", 2.2), ("TROPIC (published)", 1.5)]
@@ -38,11 +42,14 @@ def parse_option(text: str):
     return key, value
 
 
-def run_once(problem: Path, ipopt: dict) -> dict:
-    start = time.perf_counter()
+def run_once(problem: Path, ipopt: dict, start_from: Path | None = None) -> dict:
+    began = time.perf_counter()
     _, config, tr = build(problem)
-    transcribe_s = time.perf_counter() - start
-    report = solve_library(tr, list(config.speeds), {**config.ipopt, **ipopt}, log=None)
+    start = None
+    if start_from is not None:
+        start = (seed_from_library(tr, GaitLibrary.open(start_from), config.speeds[0])[0], str(start_from))
+    transcribe_s = time.perf_counter() - began
+    report = solve_library(tr, list(config.speeds), {**config.ipopt, **ipopt}, log=None, start=start)
     times = np.array(report.solve_times_s)
     return {
         "cold_start_s": report.cold_start_s,
@@ -65,6 +72,17 @@ def run_once(problem: Path, ipopt: dict) -> dict:
 
 
 G1_TARGETS = {"cold": 30.0, "warm_mean": 5.0, "library": 150.0}
+
+
+def print_g1_restart(run: dict, start_from: Path) -> None:
+    its = run["iterations"]
+    print(f"\nG1 running library re-solved from {start_from} (--start-from: no cold start); one run")
+    print(f"{'':<44} {'seconds':>9} {'iterations':>11}")
+    print(f"{'3.0 m/s from the stored gait':<44} {run['first_s']:9.1f} {its[0]:11d}")
+    warm = np.array(run["warm_s"])
+    print(f"{'warm-started gaits: mean':<44} {warm.mean():9.2f} {statistics.mean(its[1:]):11.1f}")
+    print(f"{'NLP build (once for the library)':<44} {run['build_s']:9.1f}")
+    print(f"{'whole library incl. transcription and build':<44} {run['wall_s']:9.1f}")
 
 
 def print_g1(run: dict) -> None:
@@ -99,6 +117,11 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--ipopt", nargs="*", default=[], help="extra IPOPT options key=value")
     parser.add_argument("--g1", action=argparse.BooleanOptionalAction, default=True, help="also the G1 library")
+    parser.add_argument(
+        "--g1-start-from",
+        metavar="LIB.h5",
+        help="also re-solve the G1 library from this one (e.g. library/g1_run.h5), as solve --start-from does",
+    )
     args = parser.parse_args()
     ipopt = dict(parse_option(o) for o in args.ipopt)
     runs = [run_once(Path(args.problem), ipopt) for _ in range(args.repeat)]
@@ -122,6 +145,9 @@ def main() -> None:
     print(f"ratio to TROPIC's published average: {run['mean_s'] / 1.5:.3f} (different machine and linear solver)")
     if args.g1:
         print_g1(run_once(ROOT / "robots/g1/run.yaml", ipopt))
+        if args.g1_start_from:
+            start_from = Path(args.g1_start_from)
+            print_g1_restart(run_once(ROOT / "robots/g1/run.yaml", ipopt, start_from), start_from)
 
 
 if __name__ == "__main__":

@@ -42,9 +42,11 @@ def test_a_gait_maps_back_onto_the_point_it_came_from(rabbit_solved):
 def test_a_seeded_solve_converges_in_a_fraction_of_the_cold_iterations(rabbit_solved):
     tr, solver, cold = rabbit_solved
     x = decision_vector(tr, extract_gait(tr, cold, 0.5))
-    again = solver.solve(x, tr.parameters(0.5))
+    again = solver.solve(x, tr.parameters(0.5), seed=True)
     assert again.objective == pytest.approx(cold.objective, rel=1e-6)
-    assert again.iterations < cold.iterations / 2
+    assert again.iterations < cold.iterations / 4
+    # IPOPT's cold defaults re-centre the point first and lose most of what the start knew
+    assert solver.solve(x, tr.parameters(0.5)).iterations > 2 * again.iterations
 
 
 @pytest.mark.skipif(not G1_SHIPPED.is_file(), reason="library/g1_run.h5 not built")
@@ -90,7 +92,7 @@ def test_solve_start_from_replaces_the_cold_start(tmp_path: Path, capsys):
     printed = capsys.readouterr().out
     assert f"started from {first}:v0_500: Solve_Succeeded" in printed
     seeded = GaitLibrary.open(again)
-    assert seeded.gait("v0_500").iterations < cold.iterations[0] / 2
+    assert seeded.gait("v0_500").iterations < cold.iterations[0] / 4
     reference = GaitLibrary.open(first)
     for name in ("v0_500", "v0_600"):
         assert seeded.gait(name).objective == pytest.approx(reference.gait(name).objective, rel=1e-6)

@@ -180,7 +180,7 @@ def solve_library(
         p = tr.parameters(speed)
         bounds = tr.bounds(solver.bounds, period)
         if previous is None and start is not None:
-            result = solver.solve(start[0], p, raise_on_failure=False, bounds=bounds)
+            result = solver.solve(start[0], p, raise_on_failure=False, bounds=bounds, seed=True)
             if log:
                 state = f"{result.status}, {result.iterations} iterations"
                 print(f"  started from {start[1]}: {state}", file=log, flush=True)

@@ -42,6 +42,20 @@ WARM_START_IPOPT: dict[str, Any] = {
     "warm_start_mult_bound_push": 1e-9,
 }
 
+# Starting from a stored solution without its multipliers (solve --start-from): the point is kept as it is (no
+# push off the bounds) and IPOPT starts on the central path of a small barrier parameter, with bound multipliers
+# μ/slack. From the shipped G1 3.0 m/s gait this converges in 8 iterations; IPOPT's cold defaults, which re-centre
+# the point first, took 132 (more than the cold start's full problem).
+SEED_IPOPT: dict[str, Any] = {
+    "mu_init": 1e-6,
+    "bound_push": 1e-9,
+    "bound_frac": 1e-9,
+    "slack_bound_push": 1e-9,
+    "slack_bound_frac": 1e-9,
+    "bound_mult_init_method": "mu-based",
+}
+START_OPTIONS: dict[str, dict[str, Any]] = {"cold": {}, "warm": WARM_START_IPOPT, "seed": SEED_IPOPT}
+
 
 class SolveError(HybridoptError, RuntimeError):
     """IPOPT did not converge; the message names the most violated constraint groups and nodes."""
@@ -92,7 +106,7 @@ class NLPSolver:
         self._derivatives = _derivative_functions(nlp)
         self.solver = self._instance(self.options)
         self.build_time_s = time.perf_counter() - start
-        self._instances: dict[tuple[bool, int | None], ca.Function] = {(False, None): self.solver}
+        self._instances: dict[tuple[str, int | None], ca.Function] = {("cold", None): self.solver}
         self.bounds = nlp.bounds()
         self._g = ca.Function("g", [nlp.problem()["x"], nlp.problem()["p"]], [nlp.problem()["g"]])
 
@@ -110,10 +124,10 @@ class NLPSolver:
             },
         )
 
-    def _instance_for(self, warm: bool, max_iter: int | None) -> ca.Function:
-        key = (warm, max_iter)
+    def _instance_for(self, start: str, max_iter: int | None) -> ca.Function:
+        key = (start, max_iter)
         if key not in self._instances:
-            options = {**self.options, **(WARM_START_IPOPT if warm else {})}
+            options = {**self.options, **START_OPTIONS[start]}
             self._instances[key] = self._instance(options if max_iter is None else {**options, "max_iter": max_iter})
         return self._instances[key]
 
@@ -126,15 +140,18 @@ class NLPSolver:
         raise_on_failure: bool = True,
         bounds: dict[str, np.ndarray] | None = None,
         max_iter: int | None = None,
+        seed: bool = False,
     ) -> SolveResult:
-        """With multipliers, IPOPT starts warm (:data:`WARM_START_IPOPT` on top of this solver's options).
+        """With multipliers, IPOPT starts warm (:data:`WARM_START_IPOPT` on top of this solver's options); with
+        ``seed``, ``x0`` is a solution of a nearby problem without its multipliers (:data:`SEED_IPOPT`).
         ``bounds`` replaces the NLP's own (lbx, ubx, lbg, ubg) for this solve; ``max_iter`` this solver's limit."""
         bounds = self.bounds if bounds is None else bounds
         args: dict[str, Any] = {"x0": x0, "p": p, **bounds}
-        warm = lam_x0 is not None and lam_g0 is not None
-        if warm:
+        start = "seed" if seed else "cold"
+        if lam_x0 is not None and lam_g0 is not None:
             args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
-        solver = self._instance_for(warm, max_iter)
+            start = "warm"
+        solver = self._instance_for(start, max_iter)
         start = time.perf_counter()
         out = solver(**args)
         elapsed = time.perf_counter() - start
