@@ -29,6 +29,22 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    from hybridopt.gaitlib import GaitLibrary
+    from hybridopt.solve.degeneracy import dependent_constraints
+    from hybridopt.solve.library import build
+    from hybridopt.solve.seed import seed_from_library
+
+    _, config, tr = build(args.config)
+    library = GaitLibrary.open(args.library)
+    x, name = seed_from_library(tr, library, args.speed if args.speed is not None else config.speeds[0])
+    speed = library.gait(name).speed
+    print(f"{args.library}:{name} as a point of {config.name} ({tr.nlp.n_constraints} rows)", flush=True)
+    report = dependent_constraints(tr.nlp, x, tr.parameters(speed), tol=args.tol)
+    print(report.describe(args.tol))
+    return 0
+
+
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from hybridopt.gaitlib import GaitLibrary
 
@@ -147,6 +163,20 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. the previous output after editing costs or bounds) instead of the cold start",
     )
     solve.set_defaults(func=_cmd_solve)
+
+    diagnose = sub.add_parser(
+        "diagnose",
+        help="name the binding constraints that are (nearly) linearly dependent at a stored gait",
+        description="Map a stored gait onto CONFIG's NLP and report the combinations of binding constraint rows "
+        "(equalities, inequalities at a bound; unit-scaled) whose singular values are below TOL times the largest, "
+        "each with its largest rows by group and node: redundant constraints are the usual reason IPOPT crawls, "
+        "stops at 'acceptable' or changes its path with every change of rounding. Dense SVD: minutes for the G1.",
+    )
+    diagnose.add_argument("config", help="problem file the library was solved with, e.g. robots/g1/run.yaml")
+    diagnose.add_argument("library", help="gait-library .h5 file of that problem")
+    diagnose.add_argument("--speed", type=float, help="the gait nearest this speed (default: the first speed)")
+    diagnose.add_argument("--tol", type=float, default=1e-6, help="relative singular-value threshold (default 1e-6)")
+    diagnose.set_defaults(func=_cmd_diagnose)
 
     inspect = sub.add_parser(
         "inspect",
