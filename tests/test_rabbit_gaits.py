@@ -264,18 +264,18 @@ def test_multiplier_warm_start_continues_the_family_in_few_iterations(tmp_path: 
     assert all(0 < f < t for f, t in zip(report.function_times_s, report.solve_times_s, strict=True))
 
 
-def test_constraint_jacobian_in_row_blocks_equals_the_whole_one():
+def testconstraint_jacobian_in_row_blocks_equals_the_whole_one():
     """The block-wise Jacobian (a faster build) is the same matrix as the Jacobian of the whole constraint vector."""
     import casadi as ca
 
     from hybridopt.solve.library import build
-    from hybridopt.solve.nlp import _constraint_jacobian
+    from hybridopt.solve.nlp import constraint_jacobian
 
     _, _, tr = build(RUN)
     problem = tr.nlp.problem()
     x, g = problem["x"], problem["g"]
-    whole = ca.Function("J", [x, problem["p"]], [_constraint_jacobian(tr.nlp, g, x, None)])
-    blocks = ca.Function("J", [x, problem["p"]], [_constraint_jacobian(tr.nlp, g, x, 50)])
+    whole = ca.Function("J", [x, problem["p"]], [constraint_jacobian(tr.nlp, g, x, None)])
+    blocks = ca.Function("J", [x, problem["p"]], [constraint_jacobian(tr.nlp, g, x, 50)])
     rng = np.random.default_rng(0)
     point, p = rng.normal(size=x.shape[0]), tr.parameters(1.6)
     a, b = whole(point, p).full(), blocks(point, p).full()

@@ -11,13 +11,13 @@ NLP (~5000 × 5600), instant for RABBIT; this is a diagnostic, not part of a sol
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
+from hybridopt.solve.nlp import constraint_jacobian
 from hybridopt.transcription.nlp_builder import NLPBuilder
 
 
@@ -59,15 +59,8 @@ def constraint_jacobian_function(nlp: NLPBuilder, block_rows: int = 100) -> ca.F
     """g and ∂g/∂x, differentiated in row blocks (whole groups at a node): quick to build, and rounding does not
     matter for a diagnostic."""
     problem = nlp.problem()
-    x, g = problem["x"], problem["g"]
-    edges = [0]
-    for r in nlp.rows:
-        if r.offset + r.size - edges[-1] > block_rows:
-            edges.append(r.offset + r.size)
-    if edges[-1] != g.shape[0]:
-        edges.append(g.shape[0])
-    jacobian = ca.vertcat(*[ca.jacobian(g[a:b], x) for a, b in itertools.pairwise(edges)])
-    return ca.Function("g_and_jacobian", [x, problem["p"]], [g, jacobian])
+    jacobian = constraint_jacobian(nlp, problem["g"], problem["x"], block_rows)
+    return ca.Function("g_and_jacobian", [problem["x"], problem["p"]], [problem["g"], jacobian])
 
 
 def dependent_constraints(

@@ -196,10 +196,12 @@ def _derivative_functions(nlp: NLPBuilder) -> dict[str, ca.Function]:
     """
     problem = nlp.problem()
     x, p, f, g = problem["x"], problem["p"], problem["f"], problem["g"]
-    return _functions(x, p, f, g, _constraint_jacobian(nlp, g, x, JACOBIAN_BLOCK_ROWS))
+    return _functions(x, p, f, g, constraint_jacobian(nlp, g, x, JACOBIAN_BLOCK_ROWS))
 
 
-def _constraint_jacobian(nlp: NLPBuilder, g: ca.SX, x: ca.SX, block_rows: int | None) -> ca.SX:
+def constraint_jacobian(nlp: NLPBuilder, g: ca.SX, x: ca.SX, block_rows: int | None) -> ca.SX:
+    """∂g/∂x whole (None) or differentiated in blocks of about ``block_rows`` rows, cut between recorded row ranges
+    (see :data:`JACOBIAN_BLOCK_ROWS`)."""
     jacobian = None
     if block_rows is not None and g.shape[0] > 0:
         edges = [0]
