@@ -179,19 +179,21 @@ def solve_library(
     for speed in speeds:
         p = tr.parameters(speed)
         bounds = tr.bounds(solver.bounds, period)
-        if previous is None and start is not None:
-            result = solver.solve(start[0], p, raise_on_failure=False, bounds=bounds, seed=True)
-            if log:
-                state = f"{result.status}, {result.iterations} iterations"
-                print(f"  started from {start[1]}: {state}", file=log, flush=True)
-            if not result.converged:
+        if previous is None:
+            seeded = None
+            if start is not None:
+                seeded = solver.solve(start[0], p, raise_on_failure=False, bounds=bounds, seed=True)
+                if log:
+                    state = f"{seeded.status}, {seeded.iterations} iterations"
+                    print(f"  started from {start[1]}: {state}", file=log, flush=True)
+            if seeded is not None and seeded.converged:
+                result = seeded
+            else:
                 guess_start = time.perf_counter()
-                result = _accumulate(result, cold(speed, bounds))
+                result = cold(speed, bounds)
                 report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
-        elif previous is None:
-            guess_start = time.perf_counter()
-            result = cold(speed, bounds)
-            report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
+                if seeded is not None:
+                    result = _accumulate(seeded, result)
         else:
             result = reach(previous, previous_speed, speed, bounds, BRIDGE_DEPTH)
             if not result.converged and multipliers:  # the neighbour's multipliers misled IPOPT: its point alone

@@ -124,10 +124,10 @@ class NLPSolver:
             },
         )
 
-    def _instance_for(self, start: str, max_iter: int | None) -> ca.Function:
-        key = (start, max_iter)
+    def _instance_for(self, kind: str, max_iter: int | None) -> ca.Function:
+        key = (kind, max_iter)
         if key not in self._instances:
-            options = {**self.options, **START_OPTIONS[start]}
+            options = {**self.options, **START_OPTIONS[kind]}
             self._instances[key] = self._instance(options if max_iter is None else {**options, "max_iter": max_iter})
         return self._instances[key]
 
@@ -147,11 +147,11 @@ class NLPSolver:
         ``bounds`` replaces the NLP's own (lbx, ubx, lbg, ubg) for this solve; ``max_iter`` this solver's limit."""
         bounds = self.bounds if bounds is None else bounds
         args: dict[str, Any] = {"x0": x0, "p": p, **bounds}
-        start = "seed" if seed else "cold"
+        kind = "seed" if seed else "cold"
         if lam_x0 is not None and lam_g0 is not None:
             args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
-            start = "warm"
-        solver = self._instance_for(start, max_iter)
+            kind = "warm"
+        solver = self._instance_for(kind, max_iter)
         start = time.perf_counter()
         out = solver(**args)
         elapsed = time.perf_counter() - start
