@@ -53,6 +53,7 @@ def run_once(problem: Path, ipopt: dict, start_from: Path | None = None) -> dict
     times = np.array(report.solve_times_s)
     return {
         "cold_start_s": report.cold_start_s,
+        "relaxed_stage_s": report.relaxed_stage_s,
         "wall_s": report.wall_time_s + transcribe_s,
         "transcribe_s": transcribe_s,
         "build_s": report.build_time_s,
@@ -92,10 +93,14 @@ def print_g1(run: dict) -> None:
         f"constraints; one run"
     )
     print(f"{'':<44} {'seconds':>9} {'iterations':>11} {'target [s]':>11}")
-    cold = run["cold_start_s"] + run["first_s"]
-    print(f"{'cold 3.0 m/s: relaxed start (build + solve)':<44} {run['cold_start_s']:9.1f} {'':>11} {'':>11}")
+    cold = run["relaxed_stage_s"] + run["first_s"]
+    print(f"{'cold 3.0 m/s: relaxed stage (its build + solve)':<44} {run['relaxed_stage_s']:9.1f} {'':>11} {'':>11}")
     print(f"{'cold 3.0 m/s: full problem':<44} {run['first_s']:9.1f} {its[0]:11d} {'':>11}")
     print(f"{'cold 3.0 m/s: total (without the build)':<44} {cold:9.1f} {'':>11} {G1_TARGETS['cold']:11.0f}")
+    print(
+        f"{'  of it after the NLP build (stage in a worker)':<44} {run['cold_start_s'] + run['first_s']:9.1f} "
+        f"{'':>11} {'':>11}"
+    )
     warm = np.array(run["warm_s"])
     print(
         f"{'warm-started gaits: mean':<44} {warm.mean():9.2f} {statistics.mean(its[1:]):11.1f} "

@@ -6,7 +6,8 @@ or with ``warm_start: multipliers`` its multipliers too, IPOPT started warm (wha
 step length of the family are watched, because continuation can jump to another local optimum. With ``period:
 constant`` every gait after the first keeps the first one's half-gait duration (speed then changes through the step
 length alone, as the paper builds its library); with a number, every gait has that duration. A warm start that
-fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start.
+fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start. A relaxed
+cold start runs its first stage in a worker process during the NLP build (:data:`PARALLEL_COLD_START`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from typing import TextIO
 import numpy as np
 
 from hybridopt.gaitlib import GaitData
-from hybridopt.solve.initial_guess import initial_guess, relaxed_guess
+from hybridopt.solve.forked import ForkedTask
+from hybridopt.solve.initial_guess import fitted_to, initial_guess, relaxed_solution
 from hybridopt.solve.nlp import NLPSolver, SolveError, SolveResult
 from hybridopt.solve.solution import extract_gait
 from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -34,7 +36,10 @@ class ContinuationReport:
     function_times_s: list[float] = field(default_factory=list)  # of each solve time, the function evaluations
     iterations: list[int] = field(default_factory=list)
     wall_time_s: float = 0.0
-    cold_start_s: float = 0.0  # building the first gait's initial guess (for a relaxed start: its own build + solve)
+    # the first gait's initial guess: the wall time it added (a relaxed stage that ran in a worker during the NLP
+    # build adds only what was left of it then) and, for a relaxed start, that stage's own build + solve
+    cold_start_s: float = 0.0
+    relaxed_stage_s: float = 0.0
     n_variables: int = 0
     n_constraints: int = 0
 
@@ -66,6 +71,11 @@ BRIDGE_DEPTH = 2
 # A warm start that has not converged in this many iterations (the G1 library's take up to 124) has lost its
 # neighbour: the bridge through a nearer speed is cheaper than letting it run to the cold start's limit
 WARM_MAX_ITER = 250
+# A relaxed cold start's first stage needs only the robot and the problem, not the full NLP: it runs in a forked
+# worker while the parent builds the full NLP's derivatives. Both are single-threaded (G1: a 45 s build beside a 90 s
+# relaxed stage), so on two cores the build drops out of the library's wall time; the worker computes what the
+# parent would have, bit for bit. False: the relaxed stage runs in the parent, after the build.
+PARALLEL_COLD_START = True
 
 
 def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
@@ -126,7 +136,21 @@ def solve_library(
     """
     log = sys.stdout if log == "stdout" else log
     began = time.perf_counter()
-    solver = NLPSolver(tr.nlp, ipopt)
+    # the half-gait duration every solve is held to (None: free); a "constant" period is the first gait's
+    period: float | None = tr.config.period if isinstance(tr.config.period, float) else None
+    relaxed = tr.config.cold_start in ("relaxed", "homotopy") and guess is initial_guess
+    # the first gait's relaxed stage does not need the full NLP: it runs in a worker while the NLP is built
+    background = (
+        ForkedTask(lambda: relaxed_solution(tr, speeds[0], ipopt, period), "relaxed start")
+        if relaxed and start is None and speeds and PARALLEL_COLD_START
+        else None
+    )
+    try:
+        solver = NLPSolver(tr.nlp, ipopt)
+    except BaseException:
+        if background is not None:
+            background.cancel()
+        raise
     report = ContinuationReport(
         build_time_s=solver.build_time_s, n_variables=tr.nlp.n_variables, n_constraints=tr.nlp.n_constraints
     )
@@ -137,12 +161,19 @@ def solve_library(
             file=log,
         )
         print(HEADER, file=log)
-    # the half-gait duration every solve is held to (None: free); a "constant" period is the first gait's
-    period: float | None = tr.config.period if isinstance(tr.config.period, float) else None
-    if tr.config.cold_start in ("relaxed", "homotopy") and guess is initial_guess:
+    if relaxed:
 
         def guess(tr: GaitTranscription, speed: float) -> np.ndarray:
-            return relaxed_guess(tr, speed, ipopt, log, period)
+            nonlocal background
+            where = ""
+            if background is not None and speed == speeds[0]:
+                stage, background, where = background.result(), None, ", in a worker beside the NLP build"
+            else:
+                stage = relaxed_solution(tr, speed, ipopt, period)
+            report.relaxed_stage_s = stage.seconds
+            if log:
+                print(stage.summary + where, file=log, flush=True)
+            return fitted_to(tr, stage.x)
 
     def cold(speed: float, bounds: dict[str, np.ndarray]) -> SolveResult:
         x0 = guess(tr, speed)

@@ -10,6 +10,7 @@ Crude, but consistent enough for IPOPT to start from, and only ever used for the
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import casadi as ca
 import numpy as np
@@ -186,14 +187,23 @@ def _inverse_dynamics(tr: GaitTranscription, dv, Q, V, A):
     return TAU, LAM
 
 
-def relaxed_guess(
-    tr: GaitTranscription, speed: float, ipopt: dict | None = None, log=None, period: float | None = None
-) -> np.ndarray:
-    """Two-stage start for hard problems: solve without the virtual constraints from :func:`initial_guess`, then
-    fit the Bézier curves to that motion. The relaxed NLP has the same variables, so its solution is a guess
-    for ``tr`` as it is."""
+@dataclasses.dataclass
+class RelaxedStart:
+    """The relaxed stage's solution (a decision vector of the full problem too, curves not yet fitted)."""
+
+    x: np.ndarray
+    summary: str  # one progress line: status, iterations, solve and build seconds
+    seconds: float  # build + solve
+
+
+def relaxed_solution(
+    tr: GaitTranscription, speed: float, ipopt: dict | None = None, period: float | None = None
+) -> RelaxedStart:
+    """Solve the problem of ``tr`` without its virtual constraints from :func:`initial_guess`: the first stage of
+    :func:`relaxed_guess`, self-contained so that it can run in a worker process while the full NLP is built."""
     from hybridopt.solve.nlp import NLPSolver
 
+    began = time.perf_counter()
     # held to ``period`` or not at all: with a free period the relaxed NLP has no period row (one row, even an
     # inactive one, changes the rounding of a start that hard problems are sensitive to)
     config = dataclasses.replace(tr.config, period="free" if period is None else period)
@@ -206,17 +216,31 @@ def relaxed_guess(
         raise_on_failure=False,
         bounds=relaxed.bounds(solver.bounds, period),
     )
-    if log:
-        print(
-            f"  relaxed start (no virtual constraints): {result.status}, {result.iterations} iterations, "
-            f"{result.solve_time_s:.1f} s (+{solver.build_time_s:.1f} s build)",
-            file=log,
-            flush=True,
-        )
-    x0 = result.x.copy()
+    summary = (
+        f"  relaxed start (no virtual constraints): {result.status}, {result.iterations} iterations, "
+        f"{result.solve_time_s:.1f} s (+{solver.build_time_s:.1f} s build)"
+    )
+    return RelaxedStart(result.x, summary, time.perf_counter() - began)
+
+
+def fitted_to(tr: GaitTranscription, x: np.ndarray) -> np.ndarray:
+    """``x`` (a motion without virtual constraints) with the Bézier coefficients fitted to its outputs."""
+    x0 = x.copy()
     guesses = []
     for dv in tr.domains:
         Q = tr.nlp.value(x0, f"{dv.prefix()}.q")
         guesses.append((dv, Q, tr.nlp.value(x0, f"{dv.prefix()}.v")))
     _fit_curves(tr, x0, guesses)
     return x0
+
+
+def relaxed_guess(
+    tr: GaitTranscription, speed: float, ipopt: dict | None = None, log=None, period: float | None = None
+) -> np.ndarray:
+    """Two-stage start for hard problems: solve without the virtual constraints from :func:`initial_guess`, then
+    fit the Bézier curves to that motion. The relaxed NLP has the same variables, so its solution is a guess
+    for ``tr`` as it is."""
+    start = relaxed_solution(tr, speed, ipopt, period)
+    if log:
+        print(start.summary, file=log, flush=True)
+    return fitted_to(tr, start.x)

@@ -1,0 +1,102 @@
+"""Work in a forked worker: results, errors and deaths reach the parent; the relaxed cold start run in a worker
+during the NLP build gives the library it gives in the parent, bit for bit."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybridopt.solve import continuation
+from hybridopt.solve.forked import ForkedTask, ForkedTaskError, can_fork
+from hybridopt.solve.library import build
+from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = ROOT / "robots" / "rabbit" / "run.yaml"
+
+pytestmark = pytest.mark.skipif(not can_fork(), reason="no fork on this platform: the work runs in the parent")
+
+
+def test_result_is_computed_in_a_child_and_travels_back():
+    parent = os.getpid()
+    task = ForkedTask(lambda: (os.getpid(), np.arange(5.0) ** 2), "squares")
+    pid, value = task.result()
+    assert pid != parent
+    np.testing.assert_array_equal(value, [0.0, 1.0, 4.0, 9.0, 16.0])
+    with pytest.raises(ForkedTaskError, match="already taken"):
+        task.result()
+
+
+def test_an_exception_in_the_child_is_raised_in_the_parent_with_its_traceback():
+    def work():
+        raise ValueError("no such frame: left_toe")
+
+    with pytest.raises(ForkedTaskError, match=r"(?s)broken failed in its worker process.*no such frame: left_toe"):
+        ForkedTask(work, "broken").result()
+
+
+def test_a_child_that_dies_is_reported_with_its_exit_code():
+    with pytest.raises(ForkedTaskError, match=r"ended \(exit code 3\) without a result"):
+        ForkedTask(lambda: os._exit(3), "doomed").result()
+
+
+def test_cancel_stops_a_running_child():
+    task = ForkedTask(lambda: time.sleep(60), "sleeper")
+    began = time.perf_counter()
+    task.cancel()
+    assert time.perf_counter() - began < 5.0
+    with pytest.raises(ForkedTaskError, match="already taken or the task was cancelled"):
+        task.result()
+
+
+def _relaxed_rabbit_run() -> GaitTranscription:
+    robot, config, _ = build(RUN)
+    return GaitTranscription(robot, dataclasses.replace(config, cold_start="relaxed"))
+
+
+def test_relaxed_start_in_a_worker_gives_the_same_library_bit_for_bit(monkeypatch):
+    tr = _relaxed_rabbit_run()
+    speeds = [1.6, 1.4]
+    original = continuation.relaxed_solution
+
+    def tagged(*args, **kwargs):  # the summary line says which process computed the relaxed stage
+        stage = original(*args, **kwargs)
+        return dataclasses.replace(stage, summary=f"{stage.summary} [pid {os.getpid()}]")
+
+    monkeypatch.setattr(continuation, "relaxed_solution", tagged)
+    logs, reports = {}, {}
+    for parallel in (True, False):
+        monkeypatch.setattr(continuation, "PARALLEL_COLD_START", parallel)
+        logs[parallel] = io.StringIO()
+        reports[parallel] = continuation.solve_library(tr, speeds, log=logs[parallel])
+    assert f"[pid {os.getpid()}]" not in logs[True].getvalue()
+    assert f"[pid {os.getpid()}]" in logs[False].getvalue()
+    for parallel in (True, False):
+        assert logs[parallel].getvalue().count("relaxed start") == 1
+        assert reports[parallel].relaxed_stage_s > 0.0
+    assert "in a worker beside the NLP build" in logs[True].getvalue()
+    assert "in a worker" not in logs[False].getvalue()
+    assert list(reports[True].gaits) == list(reports[False].gaits)
+    for name, gait in reports[True].gaits.items():
+        other = reports[False].gaits[name]
+        for attribute in ("q", "v", "tau", "bezier", "domain_durations"):
+            np.testing.assert_array_equal(getattr(gait, attribute), getattr(other, attribute), err_msg=name)
+    assert reports[True].iterations == reports[False].iterations
+
+
+def test_a_seeded_start_starts_no_worker(monkeypatch):
+    """With a stored start the relaxed stage is not needed (unless the seeded solve fails): nothing is forked."""
+    tr = _relaxed_rabbit_run()
+    cold = continuation.solve_library(tr, [1.6], log=None)
+    from hybridopt.solve.seed import decision_vector
+
+    started = []
+    monkeypatch.setattr(continuation, "ForkedTask", lambda *a, **k: started.append(a) or pytest.fail("forked"))
+    seeded = continuation.solve_library(tr, [1.6], log=None, start=(decision_vector(tr, cold.gaits["v1_600"]), "x"))
+    assert not started and seeded.relaxed_stage_s == 0.0
