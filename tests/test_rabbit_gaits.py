@@ -138,18 +138,26 @@ guess:
 """
 
 
-def test_standing_pose_is_static_and_stored_with_the_library(tmp_path: Path):
-    """A double-support, non-mirrored, zero-speed problem gives a static pose; `standing:` stores it in the file.
-    (With both point feet held RABBIT keeps 3 degrees of freedom, so it stands with 2 outputs, the hips.)"""
+def _walk_with_standing(tmp_path: Path, stand_text: str = STAND) -> Path:
+    """RABBIT walking with the hip outputs only (what RABBIT can hold standing) and a standing pose."""
     stand = tmp_path / "stand.yaml"
-    stand.write_text(STAND.format(robot=ROOT / "robots" / "rabbit" / "robot.yaml"))
+    stand.write_text(stand_text.format(robot=ROOT / "robots" / "rabbit" / "robot.yaml"))
     walk = tmp_path / "walk.yaml"
     text = WALK.read_text().replace("robot: robot.yaml", f"robot: {ROOT / 'robots' / 'rabbit' / 'robot.yaml'}")
     text = text.replace("    - {kind: joint, joint: left_knee}\n", "").replace(
         "    - {kind: joint, joint: right_knee}\n", ""
     )
     walk.write_text(text.replace("output: ../../library/rabbit_walk.h5", f"standing: {stand}\noutput: out.h5"))
-    path, _ = solve_problem(walk, speeds=[0.6], log=io.StringIO())
+    return walk
+
+
+def test_standing_pose_is_static_and_stored_with_the_library(tmp_path: Path):
+    """A double-support, non-mirrored, zero-speed problem gives a static pose; `standing:` stores it in the file.
+    (With both point feet held RABBIT keeps 3 degrees of freedom, so it stands with 2 outputs, the hips.)"""
+    log = io.StringIO()
+    path, _ = solve_problem(_walk_with_standing(tmp_path), speeds=[0.6], log=log)
+    # solved in a worker beside the library, its progress table printed after the library's
+    assert log.getvalue().index("rabbit_stand:") > log.getvalue().index("1 gaits: solve mean")
     library = GaitLibrary.open(path)
     standing = library.standing
     assert standing is not None and standing.speed == 0.0
@@ -158,6 +166,24 @@ def test_standing_pose_is_static_and_stored_with_the_library(tmp_path: Path):
     checks, _ = verify_library(path)
     assert [c.name for c in checks] == ["v0_600", "standing"]
     assert all(c.ok for c in checks), [(c.name, c.failures) for c in checks]
+    # the worker computed what the parent computes
+    from hybridopt.solve.continuation import solve_library
+    from hybridopt.solve.library import build
+
+    _, config, tr = build(tmp_path / "stand.yaml")
+    alone = solve_library(tr, list(config.speeds), config.ipopt, log=None).gaits["v0_000"]
+    for attribute in ("q", "v", "tau", "bezier"):
+        np.testing.assert_array_equal(getattr(standing, attribute), getattr(alone, attribute))
+
+
+def test_standing_pose_with_other_outputs_is_refused_before_anything_is_solved(tmp_path: Path, monkeypatch):
+    from hybridopt.solve import library
+
+    monkeypatch.setattr(library, "solve_library", lambda *a, **k: pytest.fail("solved before checking"))
+    walk = _walk_with_standing(tmp_path, STAND.replace("joint: right_hip", "joint: right_knee"))
+    with pytest.raises(ValueError, match="the standing pose must have the library's outputs"):
+        solve_problem(walk, speeds=[0.6], log=io.StringIO())
+    assert not (tmp_path / "out.h5").exists()
 
 
 def test_relaxed_start_then_full_problem_converges(rabbit):

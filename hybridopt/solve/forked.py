@@ -2,13 +2,15 @@
 
 Forked, not spawned: the child inherits the loaded robot and the built transcription (CasADi expressions do not
 pickle) and computes exactly what the parent would have computed, bit for bit; only the result travels back,
-pickled through a pipe. Where ``fork`` is not available the work runs in the parent when its result is asked for,
-so callers need no second code path.
+pickled through a pipe. Where ``fork`` is not available, and in a worker itself (workers are daemons, which may
+not have children), the work runs in the calling process when its result is asked for: callers need no second
+code path.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
 import traceback
 from collections.abc import Callable
 from typing import Generic, TypeVar
@@ -27,19 +29,25 @@ def can_fork() -> bool:
 
 
 class ForkedTask(Generic[T]):
-    """Start ``work`` now in a child process; :meth:`result` waits for it and returns its value or raises."""
+    """Start ``work`` now in a child process; :meth:`result` waits for it and returns its value or raises.
 
-    def __init__(self, work: Callable[[], T], name: str):
+    ``nice`` lowers the child's priority: work that is not on the critical path then runs on whatever core the
+    others leave idle instead of slowing them down.
+    """
+
+    def __init__(self, work: Callable[[], T], name: str, nice: int = 0):
         self.name = name
         self._work: Callable[[], T] | None = None
         self._process = None
-        if not can_fork():
+        if not can_fork() or multiprocessing.current_process().daemon:  # a worker's workers run in the worker
             self._work = work
             return
         context = multiprocessing.get_context("fork")
         self._receiver, sender = context.Pipe(duplex=False)
 
         def run() -> None:
+            if nice:
+                os.nice(nice)
             try:
                 outcome = (True, work())
             except BaseException as error:  # everything goes back to the parent, which raises it

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import io
 import sys
 from pathlib import Path
 from typing import TextIO
 
 from hybridopt.config import ProblemConfig, check_against_robot, library_header, load_problem
-from hybridopt.gaitlib import GaitLibrary, write_library
+from hybridopt.gaitlib import GaitData, GaitLibrary, write_library
 from hybridopt.model.robot import Robot, load_robot
 from hybridopt.solve.continuation import ContinuationReport, solve_library
+from hybridopt.solve.forked import ForkedTask
 from hybridopt.solve.seed import seed_from_library
 from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+# the standing pose's worker takes only CPU time the library's solve leaves idle (19: the lowest priority)
+STANDING_NICE = 19
 
 
 def build(config_path: str | Path) -> tuple[Robot, ProblemConfig, GaitTranscription]:
@@ -44,16 +49,39 @@ def solve_problem(
     if start_from is not None:
         x0, name = seed_from_library(tr, GaitLibrary.open(start_from), speeds[0])
         start = (x0, f"{start_from}:{name}")
-    report = solve_library(tr, speeds, config.ipopt, log=log, start=start)
-    standing = None
-    if config.standing_file is not None:
-        _, stand_config, stand_tr = build(config.standing_file)
-        if [o.name for o in stand_config.outputs] != [o.name for o in config.outputs]:
-            raise ValueError(f"{config.standing_file}: the standing pose must have the library's outputs")
-        stand = solve_library(stand_tr, list(stand_config.speeds), stand_config.ipopt, log=log)
-        standing = next(iter(stand.gaits.values()))
-    write_library(path, library_header(robot, config), report.gaits, standing=standing)
+    standing = _standing_in_background(config)
+    try:
+        report = solve_library(tr, speeds, config.ipopt, log=log, start=start)
+    except BaseException:
+        if standing is not None:
+            standing.cancel()
+        raise
+    standing_gait = None
+    if standing is not None:
+        standing_gait, text = standing.result()
+        if log:
+            print(text, end="", file=log)
+    write_library(path, library_header(robot, config), report.gaits, standing=standing_gait)
     if log:
-        extra = " + standing pose" if standing is not None else ""
+        extra = " + standing pose" if standing_gait is not None else ""
         print(f"wrote {path} ({len(report.gaits)} gaits{extra})", file=log)
     return path, report
+
+
+def _standing_in_background(config: ProblemConfig) -> ForkedTask[tuple[GaitData, str]] | None:
+    """The standing pose (a small problem of its own) solved in a low-priority worker: it runs while the library's
+    solve leaves a core idle (its cold start waits for the relaxed stage; the continuation is single-threaded).
+    Its problem file is checked here first, so that a mismatch is reported before minutes of solving."""
+    if config.standing_file is None:
+        return None
+    stand_config = load_problem(config.standing_file)
+    if [o.name for o in stand_config.outputs] != [o.name for o in config.outputs]:
+        raise ValueError(f"{config.standing_file}: the standing pose must have the library's outputs")
+
+    def solve_standing() -> tuple[GaitData, str]:
+        log = io.StringIO()
+        _, _, stand_tr = build(config.standing_file)
+        stand = solve_library(stand_tr, list(stand_config.speeds), stand_config.ipopt, log=log)
+        return next(iter(stand.gaits.values())), log.getvalue()
+
+    return ForkedTask(solve_standing, "standing pose", nice=STANDING_NICE)
