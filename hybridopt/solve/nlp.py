@@ -31,10 +31,12 @@ DEFAULT_IPOPT: dict[str, Any] = {
 }
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 # Starting from a neighbouring solution and its multipliers: a small barrier parameter and small pushes off the
-# bounds keep IPOPT near the given point instead of re-centring it (what a cold start must do)
+# bounds keep IPOPT near the given point instead of re-centring it (what a cold start must do). Not too small: the
+# G1 running chain 3.0 -> 1.1 m/s from the same start took 454 iterations with mu_init 1e-4, 460 with 3e-5, 648
+# with 1e-5 (one gait 184), 511 with 3e-4, 576 with 1e-3; the adaptive mu strategy failed at 1.1 m/s
 WARM_START_IPOPT: dict[str, Any] = {
     "warm_start_init_point": "yes",
-    "mu_init": 1e-5,
+    "mu_init": 1e-4,
     "warm_start_bound_push": 1e-9,
     "warm_start_bound_frac": 1e-9,
     "warm_start_slack_bound_push": 1e-9,
