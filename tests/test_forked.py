@@ -12,20 +12,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybridopt.solve import continuation
+from hybridopt.solve import continuation, forked
 from hybridopt.solve.forked import ForkedTask, ForkedTaskError, can_fork
 from hybridopt.solve.library import build
+from hybridopt.solve.nlp import SolveError
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ROOT / "robots" / "rabbit" / "run.yaml"
+WALK = ROOT / "robots" / "rabbit" / "walk.yaml"
 
 pytestmark = pytest.mark.skipif(not can_fork(), reason="no fork on this platform: the work runs in the parent")
 
 
 def test_result_is_computed_in_a_child_and_travels_back():
     parent = os.getpid()
-    task = ForkedTask(lambda: (os.getpid(), np.arange(5.0) ** 2), "squares")
+    task = ForkedTask(lambda _: (os.getpid(), np.arange(5.0) ** 2), "squares")
     pid, value = task.result()
     assert pid != parent
     np.testing.assert_array_equal(value, [0.0, 1.0, 4.0, 9.0, 16.0])
@@ -33,8 +35,25 @@ def test_result_is_computed_in_a_child_and_travels_back():
         task.result()
 
 
+def test_posted_messages_arrive_in_order_before_the_result(monkeypatch):
+    def work(post):
+        for i in range(3):
+            post(("step", i, os.getpid()))
+        return "done"
+
+    task = ForkedTask(work, "poster")
+    assert task.result() == "done"
+    messages = task.poll()
+    assert [m[1] for m in messages] == [0, 1, 2] and all(m[2] != os.getpid() for m in messages)
+    assert task.poll() == []
+    monkeypatch.setattr(forked, "can_fork", lambda: False)  # no fork: the same, computed in place
+    inline = ForkedTask(work, "poster")
+    assert inline.poll() == [] and inline.result() == "done"
+    assert [m[1:] for m in inline.poll()] == [(i, os.getpid()) for i in range(3)]
+
+
 def test_an_exception_in_the_child_is_raised_in_the_parent_with_its_traceback():
-    def work():
+    def work(_post):
         raise ValueError("no such frame: left_toe")
 
     with pytest.raises(ForkedTaskError, match=r"(?s)broken failed in its worker process.*no such frame: left_toe"):
@@ -43,11 +62,11 @@ def test_an_exception_in_the_child_is_raised_in_the_parent_with_its_traceback():
 
 def test_a_child_that_dies_is_reported_with_its_exit_code():
     with pytest.raises(ForkedTaskError, match=r"ended \(exit code 3\) without a result"):
-        ForkedTask(lambda: os._exit(3), "doomed").result()
+        ForkedTask(lambda _: os._exit(3), "doomed").result()
 
 
 def test_cancel_stops_a_running_child():
-    task = ForkedTask(lambda: time.sleep(60), "sleeper")
+    task = ForkedTask(lambda _: time.sleep(60), "sleeper")
     began = time.perf_counter()
     task.cancel()
     assert time.perf_counter() - began < 5.0
@@ -100,3 +119,39 @@ def test_a_seeded_start_starts_no_worker(monkeypatch):
     monkeypatch.setattr(continuation, "ForkedTask", lambda *a, **k: started.append(a) or pytest.fail("forked"))
     seeded = continuation.solve_library(tr, [1.6], log=None, start=(decision_vector(tr, cold.gaits["v1_600"]), "x"))
     assert not started and seeded.relaxed_stage_s == 0.0
+
+
+WALK_SPEEDS = [0.35, 0.45, 0.55, 0.65, 0.75, 0.85]
+
+
+def _walk_library(monkeypatch, min_solve_s: float, fork: bool = True, speeds=WALK_SPEEDS):
+    _, config, tr = build(WALK)
+    monkeypatch.setattr(continuation, "PARALLEL_CHAINS_MIN_SOLVE_S", min_solve_s)
+    monkeypatch.setattr(forked, "can_fork", lambda: fork)
+    log = io.StringIO()
+    return continuation.solve_library(tr, speeds, config.ipopt, log=log), log.getvalue()
+
+
+def test_two_interleaved_chains_give_the_one_chain_library(monkeypatch):
+    """Every other speed in a worker: bit for bit what the same two chains give in one process, the gaits of one
+    chain to the solver's tolerance, and the progress table in speed order."""
+    parallel, log = _walk_library(monkeypatch, 0.0)
+    inline, _ = _walk_library(monkeypatch, 0.0, fork=False)
+    single, _ = _walk_library(monkeypatch, float("inf"))
+    names = [continuation.gait_name(s) for s in WALK_SPEEDS]
+    assert list(parallel.gaits) == list(inline.gaits) == list(single.gaits) == names
+    rows = [line.split()[0] for line in log.splitlines() if line.strip()[:1].isdigit() and "Solve" in line]
+    assert rows == [f"{s:.3f}" for s in WALK_SPEEDS]
+    assert parallel.iterations == inline.iterations and len(parallel.solve_times_s) == len(WALK_SPEEDS)
+    for name in names:
+        a, b, c = parallel.gaits[name], inline.gaits[name], single.gaits[name]
+        for attribute in ("q", "v", "tau", "bezier", "domain_durations"):
+            np.testing.assert_array_equal(getattr(a, attribute), getattr(b, attribute), err_msg=name)
+        np.testing.assert_allclose(a.q, c.q, atol=1e-5, err_msg=name)
+        assert a.step_length == pytest.approx(c.step_length, abs=1e-6)
+
+
+def test_a_failure_in_the_worker_chain_names_its_speed(monkeypatch):
+    """The worker's chain holds the second speed; it cannot be walked (6 m/s): the error names it."""
+    with pytest.raises(SolveError, match=r"gait at speed 6\.0 m/s did not converge"):
+        _walk_library(monkeypatch, 0.0, speeds=[0.35, 6.0, 0.45, 0.55])

@@ -12,6 +12,7 @@ cold start runs its first stage in a worker process during the NLP build (:data:
 
 from __future__ import annotations
 
+import io
 import sys
 import time
 from collections.abc import Callable
@@ -76,6 +77,9 @@ WARM_MAX_ITER = 250
 # relaxed stage), so on two cores the build drops out of the library's wall time; the worker computes what the
 # parent would have, bit for bit. False: the relaxed stage runs in the parent, after the build.
 PARALLEL_COLD_START = True
+# After the first gait, a continuation whose solves take seconds runs as two interleaved chains, every other speed
+# in a forked worker (each chain steps twice as far, the two use two cores); cheaper solves are not worth a process
+PARALLEL_CHAINS_MIN_SOLVE_S = 1.0
 
 
 def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
@@ -132,7 +136,8 @@ def solve_library(
 
     ``log`` receives the progress table: "stdout" (the default, looked up at call time), a stream, or None.
     ``start`` (a decision vector and where it came from, see :mod:`hybridopt.solve.seed`) replaces the cold start
-    of the first speed; if IPOPT does not converge from it, the cold start follows.
+    of the first speed; if IPOPT does not converge from it, the cold start follows. After the first speed the
+    continuation may run as two interleaved chains on two cores (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`).
     """
     log = sys.stdout if log == "stdout" else log
     began = time.perf_counter()
@@ -141,7 +146,7 @@ def solve_library(
     relaxed = tr.config.cold_start in ("relaxed", "homotopy") and guess is initial_guess
     # the first gait's relaxed stage does not need the full NLP: it runs in a worker while the NLP is built
     background = (
-        ForkedTask(lambda: relaxed_solution(tr, speeds[0], ipopt, period), "relaxed start")
+        ForkedTask(lambda _: relaxed_solution(tr, speeds[0], ipopt, period), "relaxed start")
         if relaxed and start is None and speeds and PARALLEL_COLD_START
         else None
     )
@@ -163,7 +168,7 @@ def solve_library(
         print(HEADER, file=log)
     if relaxed:
 
-        def guess(tr: GaitTranscription, speed: float) -> np.ndarray:
+        def guess(tr: GaitTranscription, speed: float, out: TextIO) -> np.ndarray:
             nonlocal background
             where = ""
             if background is not None and speed == speeds[0]:
@@ -171,84 +176,35 @@ def solve_library(
             else:
                 stage = relaxed_solution(tr, speed, ipopt, period)
             report.relaxed_stage_s = stage.seconds
-            if log:
-                print(stage.summary + where, file=log, flush=True)
+            print(stage.summary + where, file=out)
             return fitted_to(tr, stage.x)
 
-    def cold(speed: float, bounds: dict[str, np.ndarray]) -> SolveResult:
-        x0 = guess(tr, speed)
-        if tr.config.cold_start == "homotopy":
-            return homotopy_solve(solver, tr, x0, speed, log, bounds)
-        return solver.solve(x0, tr.parameters(speed), raise_on_failure=False, bounds=bounds)
+    else:
+        plain_guess = guess
 
-    multipliers = tr.config.warm_start == "multipliers"
+        def guess(tr: GaitTranscription, speed: float, out: TextIO) -> np.ndarray:
+            return plain_guess(tr, speed)
 
-    def warm(start: SolveResult, speed: float, bounds: dict[str, np.ndarray]) -> SolveResult:
-        lam_x, lam_g = (start.lam_x, start.lam_g) if multipliers else (None, None)
-        return solver.solve(
-            start.x, tr.parameters(speed), lam_x, lam_g, raise_on_failure=False, bounds=bounds, max_iter=WARM_MAX_ITER
-        )
-
-    def reach(start: SolveResult, start_speed: float, speed: float, bounds: dict, depth: int) -> SolveResult:
-        """Warm-start ``speed`` from the solution at ``start_speed``; if that fails, the step was too long: reach
-        the speed halfway first (not stored) and go on from it, each half again halved, ``depth`` times at most."""
-        result = warm(start, speed, bounds)
-        if result.converged or depth == 0:
-            return result
-        middle = 0.5 * (start_speed + speed)
-        halfway = reach(start, start_speed, middle, bounds, depth - 1)
-        if log:
-            state = "converged" if halfway.converged else halfway.status
-            print(f"  bridge through {middle:.4f} m/s: {state}", file=log, flush=True)
-        halfway = _accumulate(result, halfway)
-        if not halfway.converged:
-            return halfway
-        return _accumulate(halfway, reach(halfway, middle, speed, bounds, depth - 1))
-
-    previous: SolveResult | None = None
-    previous_speed = 0.0
-    for speed in speeds:
-        p = tr.parameters(speed)
-        bounds = tr.bounds(solver.bounds, period)
-        if previous is None:
-            seeded = None
-            if start is not None:
-                seeded = solver.solve(start[0], p, raise_on_failure=False, bounds=bounds, seed=True)
-                if log:
-                    state = f"{seeded.status}, {seeded.iterations} iterations"
-                    print(f"  started from {start[1]}: {state}", file=log, flush=True)
-            if seeded is not None and seeded.converged:
-                result = seeded
-            else:
-                guess_start = time.perf_counter()
-                result = cold(speed, bounds)
-                report.cold_start_s = time.perf_counter() - guess_start - result.solve_time_s
-                if seeded is not None:
-                    result = _accumulate(seeded, result)
+    stepper = _Stepper(tr, solver, guess, period, tr.config.warm_start == "multipliers")
+    table = _Table(log)
+    if speeds:
+        first = stepper.first(speeds[0], start, log)
+        report.cold_start_s = first.cold_start_s
+        table.add(first)
+        if first.gait is not None and tr.config.period == "constant" and stepper.period is None:
+            stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
+        rest = [(i, s) for i, s in enumerate(speeds)][1:]
+        if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2:
+            _two_chains(stepper, first, rest, table)
         else:
-            result = reach(previous, previous_speed, speed, bounds, BRIDGE_DEPTH)
-            if not result.converged and multipliers:  # the neighbour's multipliers misled IPOPT: its point alone
-                result = _accumulate(result, solver.solve(previous.x, p, raise_on_failure=False, bounds=bounds))
-            if not result.converged:  # retry from the independent initial guess before giving up
-                result = _accumulate(result, cold(speed, bounds))
-        gait = extract_gait(tr, result, speed) if result.converged else None
-        if log:
-            print(_row(speed, result, gait), file=log, flush=True)
-        if gait is None:
-            raise SolveError(
-                f"gait at speed {speed} m/s did not converge: IPOPT {result.status} after "
-                f"{result.iterations} iterations; most violated:\n{result.diagnostic()}",
-                result,
-            )
-        report.gaits[gait_name(speed)] = gait
-        if tr.config.period == "constant" and period is None:
-            period = gait.step_duration  # every later gait keeps it: speed changes through the step length
-        report.solve_times_s.append(result.solve_time_s)
-        report.function_times_s.append(result.function_time_s)
-        report.iterations.append(result.iterations)
-        previous, previous_speed = result, speed
+            stepper.chain(first, rest, table.add)
+    for step in table.steps():
+        report.gaits[gait_name(step.speed)] = step.gait
+        report.solve_times_s.append(step.result.solve_time_s)
+        report.function_times_s.append(step.result.function_time_s)
+        report.iterations.append(step.result.iterations)
     report.wall_time_s = time.perf_counter() - began
-    if log:
+    if log and speeds:
         times = np.array(report.solve_times_s)
         print(
             f"{len(speeds)} gaits: solve mean {times.mean():.3f} s, max {times.max():.3f} s, total "
@@ -256,3 +212,175 @@ def solve_library(
             file=log,
         )
     return report
+
+
+@dataclass
+class GaitStep:
+    """One speed of the continuation: its solve, its gait (None if it failed) and the progress lines it wrote."""
+
+    index: int
+    speed: float
+    result: SolveResult
+    gait: GaitData | None
+    lines: list[str]
+    cold_start_s: float = 0.0
+
+
+@dataclass
+class _Stepper:
+    """How one speed is reached: the first from the stored start or the cold start, every other from a
+    neighbour's solution, with the bridges and retries of :func:`solve_library`."""
+
+    tr: GaitTranscription
+    solver: NLPSolver
+    guess: Callable[[GaitTranscription, float, TextIO], np.ndarray]
+    period: float | None
+    multipliers: bool
+
+    def first(self, speed: float, start: tuple[np.ndarray, str] | None, log: TextIO | None) -> GaitStep:
+        """The first speed, its progress lines written to ``log`` as they come (it runs in this process)."""
+        out = _LiveLines(log)
+        bounds = self.tr.bounds(self.solver.bounds, self.period)
+        seeded = None
+        if start is not None:
+            seeded = self.solver.solve(
+                start[0], self.tr.parameters(speed), raise_on_failure=False, bounds=bounds, seed=True
+            )
+            print(f"  started from {start[1]}: {seeded.status}, {seeded.iterations} iterations", file=out)
+        cold_start_s = 0.0
+        if seeded is not None and seeded.converged:
+            result = seeded
+        else:
+            began = time.perf_counter()
+            result = self.cold(speed, bounds, out)
+            cold_start_s = time.perf_counter() - began - result.solve_time_s
+            if seeded is not None:
+                result = _accumulate(seeded, result)
+        return self._step(0, speed, result, out, cold_start_s)
+
+    def chain(self, start: GaitStep, steps: list[tuple[int, float]], post: Callable[[GaitStep], None]) -> None:
+        """Each of ``steps`` (index, speed) from the one before it, the first from ``start``; stops at a failure."""
+        previous = start
+        for index, speed in steps:
+            out = io.StringIO()
+            bounds = self.tr.bounds(self.solver.bounds, self.period)
+            result = self.reach(previous.result, previous.speed, speed, bounds, BRIDGE_DEPTH, out)
+            if not result.converged and self.multipliers:  # the neighbour's multipliers misled IPOPT: its point
+                retry = self.solver.solve(
+                    previous.result.x, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds
+                )
+                result = _accumulate(result, retry)
+            if not result.converged:  # retry from the independent initial guess before giving up
+                result = _accumulate(result, self.cold(speed, bounds, out))
+            step = self._step(index, speed, result, out)
+            post(step)
+            if step.gait is None:
+                return
+            previous = step
+
+    def cold(self, speed: float, bounds: dict[str, np.ndarray], out: TextIO) -> SolveResult:
+        x0 = self.guess(self.tr, speed, out)
+        if self.tr.config.cold_start == "homotopy":
+            return homotopy_solve(self.solver, self.tr, x0, speed, out, bounds)
+        return self.solver.solve(x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds)
+
+    def warm(self, start: SolveResult, speed: float, bounds: dict[str, np.ndarray]) -> SolveResult:
+        lam_x, lam_g = (start.lam_x, start.lam_g) if self.multipliers else (None, None)
+        return self.solver.solve(
+            start.x,
+            self.tr.parameters(speed),
+            lam_x,
+            lam_g,
+            raise_on_failure=False,
+            bounds=bounds,
+            max_iter=WARM_MAX_ITER,
+        )
+
+    def reach(
+        self, start: SolveResult, start_speed: float, speed: float, bounds: dict, depth: int, out: TextIO
+    ) -> SolveResult:
+        """Warm-start ``speed`` from the solution at ``start_speed``; if that fails, the step was too long: reach
+        the speed halfway first (not stored) and go on from it, each half again halved, ``depth`` times at most."""
+        result = self.warm(start, speed, bounds)
+        if result.converged or depth == 0:
+            return result
+        middle = 0.5 * (start_speed + speed)
+        halfway = self.reach(start, start_speed, middle, bounds, depth - 1, out)
+        print(f"  bridge through {middle:.4f} m/s: {'converged' if halfway.converged else halfway.status}", file=out)
+        halfway = _accumulate(result, halfway)
+        if not halfway.converged:
+            return halfway
+        return _accumulate(halfway, self.reach(halfway, middle, speed, bounds, depth - 1, out))
+
+    def _step(self, index: int, speed: float, result: SolveResult, out: io.StringIO, cold_start_s: float = 0.0):
+        gait = extract_gait(self.tr, result, speed) if result.converged else None
+        lines = [*out.getvalue().splitlines(), _row(speed, result, gait)]
+        return GaitStep(index, speed, result, gait, lines, cold_start_s)
+
+
+class _LiveLines(io.StringIO):
+    """Progress lines of a step run in this process: written to the log at once, not kept for the table."""
+
+    def __init__(self, log: TextIO | None):
+        super().__init__()
+        self.log = log
+
+    def write(self, text: str) -> int:
+        if self.log:
+            self.log.write(text)
+            self.log.flush()
+        return len(text)
+
+
+class _Table:
+    """The progress table in speed order, whichever chain finishes a speed first; the first failure raises."""
+
+    def __init__(self, log: TextIO | None):
+        self.log = log
+        self._steps: dict[int, GaitStep] = {}
+        self._printed = 0
+
+    def add(self, step: GaitStep) -> None:
+        self._steps[step.index] = step
+        while self._printed in self._steps:
+            shown = self._steps[self._printed]
+            if self.log:
+                print("\n".join(shown.lines), file=self.log, flush=True)
+            self._printed += 1
+            if shown.gait is None:
+                self.fail(shown)
+        failed = [s for s in self._steps.values() if s.gait is None]
+        if failed:  # a later speed failed while an earlier one is still being solved: nothing more is needed
+            self.fail(min(failed, key=lambda s: s.index))
+
+    @staticmethod
+    def fail(step: GaitStep) -> None:
+        result = step.result
+        raise SolveError(
+            f"gait at speed {step.speed} m/s did not converge: IPOPT {result.status} after "
+            f"{result.iterations} iterations; most violated:\n{result.diagnostic()}",
+            result,
+        )
+
+    def steps(self) -> list[GaitStep]:
+        return [self._steps[i] for i in sorted(self._steps)]
+
+
+def _two_chains(stepper: _Stepper, first: GaitStep, rest: list[tuple[int, float]], table: _Table) -> None:
+    """Every other speed in a forked worker, the others here: each chain takes steps twice as long as the
+    library's, and the two run on two cores. On the G1 running library the chains land on the very gaits of one
+    chain (same cadence jump, objectives to the solver's tolerance) in about half the wall time."""
+    worker = ForkedTask(lambda post: stepper.chain(first, rest[0::2], post), "continuation chain")
+
+    def add(step: GaitStep) -> None:
+        for other in worker.poll():
+            table.add(other)
+        table.add(step)
+
+    try:
+        stepper.chain(first, rest[1::2], add)
+        worker.result()
+        for other in worker.poll():
+            table.add(other)
+    finally:
+        worker.cancel()

@@ -1,10 +1,10 @@
-"""One piece of work in a forked child process, so that two single-threaded stages of a solve use two cores.
+"""One piece of work in a forked child process, so that single-threaded stages of a solve use both cores.
 
-Forked, not spawned: the child inherits the loaded robot and the built transcription (CasADi expressions do not
-pickle) and computes exactly what the parent would have computed, bit for bit; only the result travels back,
-pickled through a pipe. Where ``fork`` is not available, and in a worker itself (workers are daemons, which may
-not have children), the work runs in the calling process when its result is asked for: callers need no second
-code path.
+Forked, not spawned: the child inherits the loaded robot and the built transcription and solver (CasADi expressions
+do not pickle) and computes exactly what the parent would have computed, bit for bit; only results travel back,
+pickled through a pipe: messages the work posts on the way (progress), then its return value. Where ``fork`` is not
+available, and in a worker itself (workers are daemons, which may not have children), the work runs in the calling
+process when its result is asked for: callers need no second code path.
 """
 
 from __future__ import annotations
@@ -13,11 +13,12 @@ import multiprocessing
 import os
 import traceback
 from collections.abc import Callable
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from hybridopt.errors import HybridoptError
 
 T = TypeVar("T")
+Post = Callable[[Any], None]  # what the work calls to send a message to the parent
 
 
 class ForkedTaskError(HybridoptError, RuntimeError):
@@ -25,21 +26,24 @@ class ForkedTaskError(HybridoptError, RuntimeError):
 
 
 def can_fork() -> bool:
-    return "fork" in multiprocessing.get_all_start_methods()
+    return "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon
 
 
 class ForkedTask(Generic[T]):
-    """Start ``work`` now in a child process; :meth:`result` waits for it and returns its value or raises.
+    """Start ``work(post)`` now in a child process; :meth:`poll` returns the messages it posted so far,
+    :meth:`result` waits for its return value or raises.
 
     ``nice`` lowers the child's priority: work that is not on the critical path then runs on whatever core the
     others leave idle instead of slowing them down.
     """
 
-    def __init__(self, work: Callable[[], T], name: str, nice: int = 0):
+    def __init__(self, work: Callable[[Post], T], name: str, nice: int = 0):
         self.name = name
-        self._work: Callable[[], T] | None = None
+        self._messages: list[Any] = []
+        self._work: Callable[[Post], T] | None = None
         self._process = None
-        if not can_fork() or multiprocessing.current_process().daemon:  # a worker's workers run in the worker
+        self._outcome: tuple[bool, Any] | None = None
+        if not can_fork():
             self._work = work
             return
         context = multiprocessing.get_context("fork")
@@ -49,32 +53,33 @@ class ForkedTask(Generic[T]):
             if nice:
                 os.nice(nice)
             try:
-                outcome = (True, work())
+                sender.send(("done", work(lambda message: sender.send(("message", message)))))
             except BaseException as error:  # everything goes back to the parent, which raises it
-                outcome = (False, "".join(traceback.format_exception(error)))
-            sender.send(outcome)
+                sender.send(("error", "".join(traceback.format_exception(error))))
             sender.close()
 
         self._process = context.Process(target=run, name=f"hybridopt: {name}", daemon=True)
         self._process.start()
         sender.close()  # the parent's copy: reading then ends with EOFError if the child dies
 
+    def poll(self) -> list[Any]:
+        """The messages posted since the last call, without waiting."""
+        while self._process is not None and self._outcome is None and self._receiver.poll():
+            self._receive()
+        messages, self._messages = self._messages, []
+        return messages
+
     def result(self) -> T:
         if self._process is None:
             if self._work is None:
                 raise ForkedTaskError(f"{self.name}: the result was already taken or the task was cancelled")
             work, self._work = self._work, None
-            return work()
-        try:
-            ok, value = self._receiver.recv()
-        except EOFError:
-            self._process.join()
-            code = self._process.exitcode
-            self._close()
-            message = f"{self.name}: its worker process ended (exit code {code}) without a result"
-            raise ForkedTaskError(message) from None
+            return work(self._messages.append)
+        while self._outcome is None:
+            self._receive()
         self._process.join()
         self._close()
+        ok, value = self._outcome
         if not ok:
             raise ForkedTaskError(f"{self.name} failed in its worker process:\n{value}")
         return value
@@ -87,6 +92,20 @@ class ForkedTask(Generic[T]):
                 self._process.terminate()
             self._process.join()
             self._close()
+
+    def _receive(self) -> None:
+        try:
+            kind, value = self._receiver.recv()
+        except EOFError:
+            self._process.join()
+            code = self._process.exitcode
+            self._close()
+            message = f"{self.name}: its worker process ended (exit code {code}) without a result"
+            raise ForkedTaskError(message) from None
+        if kind == "message":
+            self._messages.append(value)
+        else:
+            self._outcome = (kind == "done", value)
 
     def _close(self) -> None:
         self._receiver.close()

@@ -78,7 +78,7 @@ def _standing_in_background(config: ProblemConfig) -> ForkedTask[tuple[GaitData,
     if [o.name for o in stand_config.outputs] != [o.name for o in config.outputs]:
         raise ValueError(f"{config.standing_file}: the standing pose must have the library's outputs")
 
-    def solve_standing() -> tuple[GaitData, str]:
+    def solve_standing(_post) -> tuple[GaitData, str]:
         log = io.StringIO()
         _, _, stand_tr = build(config.standing_file)
         stand = solve_library(stand_tr, list(stand_config.speeds), stand_config.ipopt, log=log)
