@@ -12,6 +12,7 @@ cold start runs its first stage in a worker process during the NLP build (:data:
 
 from __future__ import annotations
 
+import contextlib
 import io
 import sys
 import time
@@ -22,7 +23,7 @@ from typing import TextIO
 import numpy as np
 
 from hybridopt.gaitlib import GaitData
-from hybridopt.solve.forked import ForkedTask
+from hybridopt.solve.forked import ForkedTask, Post
 from hybridopt.solve.initial_guess import fitted_to, initial_guess, relaxed_solution
 from hybridopt.solve.nlp import NLPSolver, SolveError, SolveResult
 from hybridopt.solve.solution import extract_gait
@@ -337,50 +338,74 @@ class _Table:
 
     def __init__(self, log: TextIO | None):
         self.log = log
+        self._lines: dict[int, list[str]] = {}
+        self._failed: set[int] = set()
         self._steps: dict[int, GaitStep] = {}
         self._printed = 0
 
     def add(self, step: GaitStep) -> None:
+        """A finished step of this process's chain (or the worker's, once it has returned them)."""
         self._steps[step.index] = step
-        while self._printed in self._steps:
-            shown = self._steps[self._printed]
-            if self.log:
-                print("\n".join(shown.lines), file=self.log, flush=True)
-            self._printed += 1
-            if shown.gait is None:
-                self.fail(shown)
-        failed = [s for s in self._steps.values() if s.gait is None]
-        if failed:  # a later speed failed while an earlier one is still being solved: nothing more is needed
-            self.fail(min(failed, key=lambda s: s.index))
+        self.progress(step.index, step.lines, step.gait is None)
 
-    @staticmethod
-    def fail(step: GaitStep) -> None:
-        result = step.result
-        raise SolveError(
-            f"gait at speed {step.speed} m/s did not converge: IPOPT {result.status} after "
-            f"{result.iterations} iterations; most violated:\n{result.diagnostic()}",
-            result,
-        )
+    def progress(self, index: int, lines: list[str], failed: bool) -> None:
+        """What a step printed and whether it failed: all the worker sends while it runs (small messages, so
+        that it never waits for this process to read them)."""
+        self._lines.setdefault(index, lines)
+        if failed:
+            self._failed.add(index)
+        while self._printed in self._lines:
+            if self.log:
+                print("\n".join(self._lines[self._printed]), file=self.log, flush=True)
+            self._printed += 1
+        if self._failed:  # the earliest failure ends the library; a later speed's cannot wait for earlier ones
+            first = min(self._failed)
+            if first not in self._steps:
+                raise _WorkerChainError(first)
+            step = self._steps[first]
+            raise SolveError(
+                f"gait at speed {step.speed} m/s did not converge: IPOPT {step.result.status} after "
+                f"{step.result.iterations} iterations; most violated:\n{step.result.diagnostic()}",
+                step.result,
+            )
 
     def steps(self) -> list[GaitStep]:
         return [self._steps[i] for i in sorted(self._steps)]
 
 
+class _WorkerChainError(Exception):
+    """The worker's chain reported a failed speed; its full step (the diagnostic) comes with its result."""
+
+
 def _two_chains(stepper: _Stepper, first: GaitStep, rest: list[tuple[int, float]], table: _Table) -> None:
     """Every other speed in a forked worker, the others here: each chain takes steps twice as long as the
-    library's, and the two run on two cores. On the G1 running library the chains land on the very gaits of one
-    chain (same cadence jump, objectives to the solver's tolerance) in about half the wall time."""
-    worker = ForkedTask(lambda post: stepper.chain(first, rest[0::2], post), "continuation chain")
+    library's, and the two run on two cores. The worker posts only each step's progress lines as it goes and
+    returns its steps (solutions, gaits) at the end. On the G1 running library the two chains land on the gaits
+    of one chain (the same cadence jump, objectives to the solver's tolerance)."""
+
+    def worker_chain(post: Post) -> list[GaitStep]:
+        steps: list[GaitStep] = []
+
+        def keep(step: GaitStep) -> None:
+            steps.append(step)
+            post((step.index, step.lines, step.gait is None))
+
+        stepper.chain(first, rest[0::2], keep)
+        return steps
+
+    worker = ForkedTask(worker_chain, "continuation chain")
 
     def add(step: GaitStep) -> None:
-        for other in worker.poll():
-            table.add(other)
+        for message in worker.poll():
+            table.progress(*message)
         table.add(step)
 
     try:
-        stepper.chain(first, rest[1::2], add)
-        worker.result()
-        for other in worker.poll():
-            table.add(other)
+        with contextlib.suppress(_WorkerChainError):  # the worker's steps below carry the diagnostic and raise it
+            stepper.chain(first, rest[1::2], add)
+        for step in worker.result():
+            table.add(step)
+        for message in worker.poll():
+            table.progress(*message)
     finally:
         worker.cancel()
