@@ -42,6 +42,8 @@ class ContinuationReport:
     # build adds only what was left of it then) and, for a relaxed start, that stage's own build + solve
     cold_start_s: float = 0.0
     relaxed_stage_s: float = 0.0
+    # the gaits after the first, from its end to the last one's: with two chains less than their solve times' sum
+    continuation_wall_s: float = 0.0
     n_variables: int = 0
     n_constraints: int = 0
 
@@ -195,10 +197,12 @@ def solve_library(
         if first.gait is not None and tr.config.period == "constant" and stepper.period is None:
             stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
         rest = [(i, s) for i, s in enumerate(speeds)][1:]
+        chains_began = time.perf_counter()
         if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2:
             _two_chains(stepper, first, rest, table)
         else:
             stepper.chain(first, rest, table.add)
+        report.continuation_wall_s = time.perf_counter() - chains_began
     for step in table.steps():
         report.gaits[gait_name(step.speed)] = step.gait
         report.solve_times_s.append(step.result.solve_time_s)
