@@ -89,6 +89,7 @@ def test_relaxed_start_in_a_worker_gives_the_same_library_bit_for_bit(monkeypatc
         return dataclasses.replace(stage, summary=f"{stage.summary} [pid {os.getpid()}]")
 
     monkeypatch.setattr(continuation, "relaxed_solution", tagged)
+    monkeypatch.setattr(continuation, "usable_cores", lambda: 2)
     logs, reports = {}, {}
     for parallel in (True, False):
         monkeypatch.setattr(continuation, "PARALLEL_COLD_START", parallel)
@@ -127,6 +128,7 @@ WALK_SPEEDS = [0.35, 0.45, 0.55, 0.65, 0.75, 0.85]
 def _walk_library(monkeypatch, min_solve_s: float, fork: bool = True, speeds=WALK_SPEEDS):
     _, config, tr = build(WALK)
     monkeypatch.setattr(continuation, "PARALLEL_CHAINS_MIN_SOLVE_S", min_solve_s)
+    monkeypatch.setattr(continuation, "usable_cores", lambda: 2)
     monkeypatch.setattr(forked, "can_fork", lambda: fork)
     log = io.StringIO()
     return continuation.solve_library(tr, speeds, config.ipopt, log=log), log.getvalue()
@@ -149,6 +151,14 @@ def test_two_interleaved_chains_give_the_one_chain_library(monkeypatch):
             np.testing.assert_array_equal(getattr(a, attribute), getattr(b, attribute), err_msg=name)
         np.testing.assert_allclose(a.q, c.q, atol=1e-5, err_msg=name)
         assert a.step_length == pytest.approx(c.step_length, abs=1e-6)
+
+
+def test_one_core_runs_everything_in_this_process(monkeypatch):
+    monkeypatch.setattr(continuation, "ForkedTask", lambda *a, **k: pytest.fail("forked on one core"))
+    monkeypatch.setattr(continuation, "usable_cores", lambda: 1)
+    monkeypatch.setattr(continuation, "PARALLEL_CHAINS_MIN_SOLVE_S", 0.0)
+    report = continuation.solve_library(_relaxed_rabbit_run(), [1.6, 1.5, 1.4], log=None)
+    assert len(report.gaits) == 3 and report.relaxed_stage_s > 0.0
 
 
 def test_a_failure_in_the_worker_chain_names_its_speed(monkeypatch):

@@ -6,8 +6,10 @@ or with ``warm_start: multipliers`` its multipliers too, IPOPT started warm (wha
 step length of the family are watched, because continuation can jump to another local optimum. With ``period:
 constant`` every gait after the first keeps the first one's half-gait duration (speed then changes through the step
 length alone, as the paper builds its library); with a number, every gait has that duration. A warm start that
-fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start. A relaxed
-cold start runs its first stage in a worker process during the NLP build (:data:`PARALLEL_COLD_START`).
+fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start. On more than
+one core, a relaxed cold start runs its first stage in a worker process during the NLP build
+(:data:`PARALLEL_COLD_START`), and the continuation runs as two interleaved chains, every other speed in a worker
+(:data:`PARALLEL_CHAINS_MIN_SOLVE_S`).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from typing import TextIO
 import numpy as np
 
 from hybridopt.gaitlib import GaitData
-from hybridopt.solve.forked import ForkedTask, Post
+from hybridopt.solve.forked import ForkedTask, Post, usable_cores
 from hybridopt.solve.initial_guess import fitted_to, initial_guess, relaxed_solution
 from hybridopt.solve.nlp import NLPSolver, SolveError, SolveResult
 from hybridopt.solve.solution import extract_gait
@@ -150,7 +152,7 @@ def solve_library(
     # the first gait's relaxed stage does not need the full NLP: it runs in a worker while the NLP is built
     background = (
         ForkedTask(lambda _: relaxed_solution(tr, speeds[0], ipopt, period), "relaxed start")
-        if relaxed and start is None and speeds and PARALLEL_COLD_START
+        if relaxed and start is None and speeds and PARALLEL_COLD_START and usable_cores() > 1
         else None
     )
     try:
@@ -196,9 +198,9 @@ def solve_library(
         table.add(first)
         if first.gait is not None and tr.config.period == "constant" and stepper.period is None:
             stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
-        rest = [(i, s) for i, s in enumerate(speeds)][1:]
+        rest = list(enumerate(speeds))[1:]
         chains_began = time.perf_counter()
-        if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2:
+        if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2 and usable_cores() > 1:
             _two_chains(stepper, first, rest, table)
         else:
             stepper.chain(first, rest, table.add)

@@ -29,6 +29,11 @@ def can_fork() -> bool:
     return "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (a container's or taskset's limit, not the machine's count)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 class ForkedTask(Generic[T]):
     """Start ``work(post)`` now in a child process; :meth:`poll` returns the messages it posted so far,
     :meth:`result` waits for its return value or raises.
