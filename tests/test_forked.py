@@ -165,3 +165,61 @@ def test_a_failure_in_the_worker_chain_names_its_speed(monkeypatch):
     """The worker's chain holds the second speed; it cannot be walked (6 m/s): the error names it."""
     with pytest.raises(SolveError, match=r"gait at speed 6\.0 m/s did not converge"):
         _walk_library(monkeypatch, 0.0, speeds=[0.35, 6.0, 0.45, 0.55])
+
+
+@dataclasses.dataclass
+class _FakeResult:
+    converged: bool
+    status: str = "Infeasible_Problem_Detected"
+    iterations: int = 3
+    solve_time_s: float = 0.1
+    function_time_s: float = 0.0
+
+    def diagnostic(self) -> str:
+        return "  speed at start: violated by 1"
+
+
+@dataclasses.dataclass
+class _FakeStepper:
+    """Chains whose steps fail or take long where told to: the two-chain bookkeeping without solving."""
+
+    fail: set[int]
+    slow: set[int]
+
+    def chain(self, start, steps, post) -> None:
+        for index, speed in steps:
+            if index in self.slow:
+                time.sleep(0.5)
+            ok = index not in self.fail
+            post(continuation.GaitStep(index, speed, _FakeResult(ok), "gait" if ok else None, [f"row {index}"]))
+            if not ok:
+                return
+
+
+@pytest.mark.parametrize(
+    ("fail", "slow", "named"),
+    [
+        ({3}, {2}, 3),  # the worker fails after its first step, while this process is still busy
+        ({2}, {1}, 2),  # this process fails while the worker's earlier speed is still being solved
+        ({1, 2}, {1}, 1),  # both fail: the earlier speed is named, though this process saw its own failure first
+        ({4}, {1, 3}, 4),
+        (set(), {2}, None),
+    ],
+)
+def test_two_chains_report_the_first_failure_in_speed_order(monkeypatch, fail, slow, named):
+    log = io.StringIO()
+    table = continuation._Table(log)
+    first = continuation.GaitStep(0, 0.0, _FakeResult(True), "gait", ["row 0"])
+    table.add(first)
+    rest = [(i, float(i)) for i in range(1, 7)]
+    if named is None:
+        continuation._two_chains(_FakeStepper(fail, slow), first, rest, table)
+        assert [s.index for s in table.steps()] == list(range(7))
+    else:
+        with pytest.raises(SolveError, match=rf"gait at speed {float(named)} m/s did not converge"):
+            continuation._two_chains(_FakeStepper(fail, slow), first, rest, table)
+    rows = log.getvalue().split()
+    printed = [int(r) for r in rows if r.isdigit()]
+    assert printed == list(range(len(printed)))  # in speed order, no gaps
+    # every row up to the failing one (itself included) is shown; without a failure, all of them
+    assert len(printed) == 7 if named is None else len(printed) > named

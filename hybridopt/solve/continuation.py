@@ -25,7 +25,7 @@ from typing import TextIO
 import numpy as np
 
 from hybridopt.gaitlib import GaitData
-from hybridopt.solve.forked import ForkedTask, Post, usable_cores
+from hybridopt.solve.forked import ForkedTask, Post, can_fork, usable_cores
 from hybridopt.solve.initial_guess import fitted_to, initial_guess, relaxed_solution
 from hybridopt.solve.nlp import NLPSolver, SolveError, SolveResult
 from hybridopt.solve.solution import extract_gait
@@ -85,6 +85,11 @@ PARALLEL_COLD_START = True
 # After the first gait, a continuation whose solves take seconds runs as two interleaved chains, every other speed
 # in a forked worker (each chain steps twice as far, the two use two cores); cheaper solves are not worth a process
 PARALLEL_CHAINS_MIN_SOLVE_S = 1.0
+
+
+def _parallel() -> bool:
+    """A worker process pays: it can be forked and gets a core of its own."""
+    return can_fork() and usable_cores() > 1
 
 
 def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
@@ -152,7 +157,7 @@ def solve_library(
     # the first gait's relaxed stage does not need the full NLP: it runs in a worker while the NLP is built
     background = (
         ForkedTask(lambda _: relaxed_solution(tr, speeds[0], ipopt, period), "relaxed start")
-        if relaxed and start is None and speeds and PARALLEL_COLD_START and usable_cores() > 1
+        if relaxed and start is None and speeds and PARALLEL_COLD_START and _parallel()
         else None
     )
     try:
@@ -173,37 +178,43 @@ def solve_library(
         print(HEADER, file=log)
     if relaxed:
 
-        def guess(tr: GaitTranscription, speed: float, out: TextIO) -> np.ndarray:
+        def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
             nonlocal background
             where = ""
             if background is not None and speed == speeds[0]:
                 stage, background, where = background.result(), None, ", in a worker beside the NLP build"
             else:
                 stage = relaxed_solution(tr, speed, ipopt, period)
-            report.relaxed_stage_s = stage.seconds
+            report.relaxed_stage_s = report.relaxed_stage_s or stage.seconds  # the first gait's
             print(stage.summary + where, file=out)
             return fitted_to(tr, stage.x)
 
     else:
         plain_guess = guess
 
-        def guess(tr: GaitTranscription, speed: float, out: TextIO) -> np.ndarray:
+        def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
             return plain_guess(tr, speed)
 
     stepper = _Stepper(tr, solver, guess, period, tr.config.warm_start == "multipliers")
     table = _Table(log)
     if speeds:
-        first = stepper.first(speeds[0], start, log)
+        try:
+            first = stepper.first(speeds[0], start, log)
+        finally:
+            if background is not None:  # not taken: the first solve failed before it needed the relaxed start
+                background.cancel()
         report.cold_start_s = first.cold_start_s
         table.add(first)
+        table.raise_first_failure()
         if first.gait is not None and tr.config.period == "constant" and stepper.period is None:
             stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
         rest = list(enumerate(speeds))[1:]
         chains_began = time.perf_counter()
-        if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2 and usable_cores() > 1:
+        if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2 and _parallel():
             _two_chains(stepper, first, rest, table)
         else:
             stepper.chain(first, rest, table.add)
+        table.raise_first_failure()
         report.continuation_wall_s = time.perf_counter() - chains_began
     for step in table.steps():
         report.gaits[gait_name(step.speed)] = step.gait
@@ -240,7 +251,7 @@ class _Stepper:
 
     tr: GaitTranscription
     solver: NLPSolver
-    guess: Callable[[GaitTranscription, float, TextIO], np.ndarray]
+    guess: Callable[[GaitTranscription, float, float | None, TextIO], np.ndarray]
     period: float | None
     multipliers: bool
 
@@ -286,7 +297,7 @@ class _Stepper:
             previous = step
 
     def cold(self, speed: float, bounds: dict[str, np.ndarray], out: TextIO) -> SolveResult:
-        x0 = self.guess(self.tr, speed, out)
+        x0 = self.guess(self.tr, speed, self.period, out)
         if self.tr.config.cold_start == "homotopy":
             return homotopy_solve(self.solver, self.tr, x0, speed, out, bounds)
         return self.solver.solve(x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds)
@@ -340,7 +351,7 @@ class _LiveLines(io.StringIO):
 
 
 class _Table:
-    """The progress table in speed order, whichever chain finishes a speed first; the first failure raises."""
+    """The progress table in speed order, whichever chain finishes a speed first, and the steps behind it."""
 
     def __init__(self, log: TextIO | None):
         self.log = log
@@ -364,30 +375,39 @@ class _Table:
             if self.log:
                 print("\n".join(self._lines[self._printed]), file=self.log, flush=True)
             self._printed += 1
-        if self._failed:  # the earliest failure ends the library; a later speed's cannot wait for earlier ones
-            first = min(self._failed)
-            if first not in self._steps:
-                raise _WorkerChainError(first)
-            step = self._steps[first]
-            raise SolveError(
-                f"gait at speed {step.speed} m/s did not converge: IPOPT {step.result.status} after "
-                f"{step.result.iterations} iterations; most violated:\n{step.result.diagnostic()}",
-                step.result,
-            )
+
+    def first_failure(self) -> int | None:
+        return min(self._failed) if self._failed else None
+
+    def reported_below(self, index: int) -> bool:
+        """Every speed before ``index`` has reported: no earlier failure can come."""
+        return self._printed >= index
+
+    def raise_first_failure(self) -> None:
+        failed = self.first_failure()
+        if failed is None:
+            return
+        result = self._steps[failed].result
+        raise SolveError(
+            f"gait at speed {self._steps[failed].speed} m/s did not converge: IPOPT {result.status} after "
+            f"{result.iterations} iterations; most violated:\n{result.diagnostic()}",
+            result,
+        )
 
     def steps(self) -> list[GaitStep]:
         return [self._steps[i] for i in sorted(self._steps)]
 
 
-class _WorkerChainError(Exception):
-    """The worker's chain reported a failed speed; its full step (the diagnostic) comes with its result."""
+class _StopChainError(Exception):
+    """A speed failed in one of the two chains: this process's chain stops."""
 
 
 def _two_chains(stepper: _Stepper, first: GaitStep, rest: list[tuple[int, float]], table: _Table) -> None:
     """Every other speed in a forked worker, the others here: each chain takes steps twice as long as the
     library's, and the two run on two cores. The worker posts only each step's progress lines as it goes and
     returns its steps (solutions, gaits) at the end. On the G1 running library the two chains land on the gaits
-    of one chain (the same cadence jump, objectives to the solver's tolerance)."""
+    of one chain (the same cadence jump, objectives to the solver's tolerance). A failure is reported for the
+    first failed speed in speed order, whichever chain it was in and whenever it was seen."""
 
     def worker_chain(post: Post) -> list[GaitStep]:
         steps: list[GaitStep] = []
@@ -400,18 +420,30 @@ def _two_chains(stepper: _Stepper, first: GaitStep, rest: list[tuple[int, float]
         return steps
 
     worker = ForkedTask(worker_chain, "continuation chain")
+    worker_indices = {i for i, _ in rest[0::2]}
 
     def add(step: GaitStep) -> None:
+        table.add(step)
         for message in worker.poll():
             table.progress(*message)
-        table.add(step)
+        failed = table.first_failure()
+        if failed is not None and failed < step.index + 2:  # none of this chain's later speeds comes before it
+            raise _StopChainError
 
     try:
-        with contextlib.suppress(_WorkerChainError):  # the worker's steps below carry the diagnostic and raise it
+        with contextlib.suppress(_StopChainError):
             stepper.chain(first, rest[1::2], add)
-        for step in worker.result():
-            table.add(step)
-        for message in worker.poll():
-            table.progress(*message)
+        # wait for the worker: to its end, or until no speed before the first failure can still fail
+        while not worker.finished:
+            failed = table.first_failure()
+            if failed is not None and table.reported_below(failed):
+                break
+            for message in worker.poll(wait=True):
+                table.progress(*message)
+        failed = table.first_failure()
+        if failed is None or failed in worker_indices:  # the worker has finished, or stopped at its failure
+            for step in worker.result():
+                table.add(step)
+        table.raise_first_failure()
     finally:
         worker.cancel()

@@ -48,6 +48,7 @@ class ForkedTask(Generic[T]):
         self._work: Callable[[Post], T] | None = None
         self._process = None
         self._outcome: tuple[bool, Any] | None = None
+        self._spent = False  # the result was taken, or the task cancelled
         if not can_fork():
             self._work = work
             return
@@ -67,23 +68,42 @@ class ForkedTask(Generic[T]):
         self._process.start()
         sender.close()  # the parent's copy: reading then ends with EOFError if the child dies
 
-    def poll(self) -> list[Any]:
-        """The messages posted since the last call, without waiting."""
-        while self._process is not None and self._outcome is None and self._receiver.poll():
-            self._receive()
+    @property
+    def finished(self) -> bool:
+        """The work has returned or failed: :meth:`result` no longer waits."""
+        return self._outcome is not None
+
+    def poll(self, wait: bool = False) -> list[Any]:
+        """The messages posted since the last call; with ``wait``, at least one unless the work has finished
+        (run in place, the work runs to its end then)."""
+        if self._process is None:
+            if wait and self._work is not None:
+                self._run_here()
+        else:
+            try:
+                while self._outcome is None and (self._receiver.poll() or (wait and not self._messages)):
+                    self._receive()
+            except BaseException:
+                self.cancel()
+                raise
         messages, self._messages = self._messages, []
         return messages
 
     def result(self) -> T:
-        if self._process is None:
-            if self._work is None:
-                raise ForkedTaskError(f"{self.name}: the result was already taken or the task was cancelled")
-            work, self._work = self._work, None
-            return work(self._messages.append)
-        while self._outcome is None:
-            self._receive()
-        self._process.join()
-        self._close()
+        if self._spent:
+            raise ForkedTaskError(f"{self.name}: the result was already taken or the task was cancelled")
+        if self._process is None and self._outcome is None:
+            self._run_here()
+        try:
+            while self._outcome is None:
+                self._receive()
+        except BaseException:  # an interrupt while waiting, or the child died: nothing is left running
+            self.cancel()
+            raise
+        if self._process is not None:
+            self._process.join()
+            self._close()
+        self._spent = True
         ok, value = self._outcome
         if not ok:
             raise ForkedTaskError(f"{self.name} failed in its worker process:\n{value}")
@@ -92,11 +112,18 @@ class ForkedTask(Generic[T]):
     def cancel(self) -> None:
         """Stop the child if it still runs (a solve that failed before it needed the result)."""
         self._work = None
+        self._spent = True
         if self._process is not None:
             if self._process.is_alive():
                 self._process.terminate()
             self._process.join()
             self._close()
+
+    def _run_here(self) -> None:
+        work, self._work = self._work, None
+        if work is None:
+            raise ForkedTaskError(f"{self.name}: the task was cancelled")
+        self._outcome = (True, work(self._messages.append))  # an exception here is the caller's, as it is
 
     def _receive(self) -> None:
         try:
