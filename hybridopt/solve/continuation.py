@@ -160,53 +160,48 @@ def solve_library(
         if relaxed and start is None and speeds and PARALLEL_COLD_START and _parallel()
         else None
     )
-    try:
+    try:  # until the first gait is solved: a worker whose start was not taken is stopped
         solver = NLPSolver(tr.nlp, ipopt)
-    except BaseException:
+        report = ContinuationReport(
+            build_time_s=solver.build_time_s, n_variables=tr.nlp.n_variables, n_constraints=tr.nlp.n_constraints
+        )
+        if log:
+            print(
+                f"{tr.config.name}: {tr.nlp.n_variables} variables, {tr.nlp.n_constraints} constraints, "
+                f"NLP build {solver.build_time_s:.2f} s",
+                file=log,
+            )
+            print(HEADER, file=log)
+        if relaxed:
+
+            def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
+                nonlocal background
+                where = ""
+                if background is not None and speed == speeds[0]:
+                    stage, background, where = background.result(), None, ", in a worker beside the NLP build"
+                else:
+                    stage = relaxed_solution(tr, speed, ipopt, period)
+                report.relaxed_stage_s = report.relaxed_stage_s or stage.seconds  # the first gait's
+                print(stage.summary + where, file=out)
+                return fitted_to(tr, stage.x)
+
+        else:
+            plain_guess = guess
+
+            def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
+                return plain_guess(tr, speed)
+
+        stepper = _Stepper(tr, solver, guess, period, tr.config.warm_start == "multipliers")
+        table = _Table(log)
+        first = stepper.first(speeds[0], start, log) if speeds else None
+    finally:
         if background is not None:
             background.cancel()
-        raise
-    report = ContinuationReport(
-        build_time_s=solver.build_time_s, n_variables=tr.nlp.n_variables, n_constraints=tr.nlp.n_constraints
-    )
-    if log:
-        print(
-            f"{tr.config.name}: {tr.nlp.n_variables} variables, {tr.nlp.n_constraints} constraints, "
-            f"NLP build {solver.build_time_s:.2f} s",
-            file=log,
-        )
-        print(HEADER, file=log)
-    if relaxed:
-
-        def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
-            nonlocal background
-            where = ""
-            if background is not None and speed == speeds[0]:
-                stage, background, where = background.result(), None, ", in a worker beside the NLP build"
-            else:
-                stage = relaxed_solution(tr, speed, ipopt, period)
-            report.relaxed_stage_s = report.relaxed_stage_s or stage.seconds  # the first gait's
-            print(stage.summary + where, file=out)
-            return fitted_to(tr, stage.x)
-
-    else:
-        plain_guess = guess
-
-        def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
-            return plain_guess(tr, speed)
-
-    stepper = _Stepper(tr, solver, guess, period, tr.config.warm_start == "multipliers")
-    table = _Table(log)
-    if speeds:
-        try:
-            first = stepper.first(speeds[0], start, log)
-        finally:
-            if background is not None:  # not taken: the first solve failed before it needed the relaxed start
-                background.cancel()
+    if first is not None:
         report.cold_start_s = first.cold_start_s
         table.add(first)
         table.raise_first_failure()
-        if first.gait is not None and tr.config.period == "constant" and stepper.period is None:
+        if tr.config.period == "constant" and stepper.period is None:
             stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
         rest = list(enumerate(speeds))[1:]
         chains_began = time.perf_counter()

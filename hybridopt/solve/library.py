@@ -70,7 +70,7 @@ def solve_problem(
 
 def _standing_in_background(config: ProblemConfig) -> ForkedTask[tuple[GaitData, str]] | None:
     """The standing pose (a small problem of its own) solved in a low-priority worker: it runs while the library's
-    solve leaves a core idle (its cold start waits for the relaxed stage; the continuation is single-threaded).
+    solve leaves a core idle (while its cold start waits for the relaxed stage).
     Its problem file is checked here first, so that a mismatch is reported before minutes of solving."""
     if config.standing_file is None:
         return None
