@@ -88,6 +88,7 @@ class ProblemConfig:
     cold_start: str = "direct"  # or "relaxed" / "homotopy": see COLD_STARTS
     ground_margin: float = 0.0  # m: free contacts' least height at the nodes between leaving and reaching the ground
     period: str | float = "free"  # the half-gait duration over the library: see PERIODS
+    variable_scaling: str = "none"  # or "physical": see VARIABLE_SCALINGS
     standing_file: Path | None = None  # a problem whose single gait is stored as the library's standing pose
     text: str = ""
 
@@ -172,6 +173,9 @@ def _ground_margin(root: Section) -> float:
 # direct: the initial guess; relaxed: solve without virtual constraints, fit the curves, then the full problem;
 # homotopy: like relaxed, then walk onto the curves in steps (hybridopt.solve.continuation.homotopy_solve)
 COLD_STARTS = ("direct", "relaxed", "homotopy")
+# "physical": IPOPT sees forces, impulses, torques, accelerations and durations divided by their typical magnitudes
+# (hybridopt.transcription.scaling); "none": in SI units as they are
+VARIABLE_SCALINGS = ("none", "physical")
 
 
 # free: every gait chooses its own half-gait duration (within the domains' bounds); constant: every gait keeps the
@@ -236,6 +240,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "cold_start",
             "warm_start",
             "period",
+            "variable_scaling",
         }
     )
     robot_file = (path.parent / root.get("robot", str)).resolve()
@@ -339,6 +344,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         integrator=_choice(root, "integrator", INTEGRATORS),
         cold_start=_choice(root, "cold_start", COLD_STARTS),
         warm_start=_choice(root, "warm_start", ("primal", "multipliers")),
+        variable_scaling=_choice(root, "variable_scaling", VARIABLE_SCALINGS),
         text=text,
     )
 

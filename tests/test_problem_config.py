@@ -55,6 +55,12 @@ CASES = {
     "negative ground margin": (lambda d: d.update(ground_margin=-0.01), "ground_margin", "expected >= 0"),
     "unknown period": (lambda d: d.update(period="fixed"), "period", "expected one of free, constant"),
     "period outside the durations": (lambda d: d.update(period=5.0), "period", "outside the domains' total"),
+    "unknown variable scaling": (
+        lambda d: d.update(variable_scaling="si"),
+        "variable_scaling",
+        "expected one of none, physical",
+    ),
+    "unknown solver section": (lambda d: d.update(solver={"ipopts": {}}), "solver.ipopts", "unknown key"),
     "empty joint bounds": (lambda d: d.update(joint_bounds={"left_knee": [0.5, 0.2]}), "joint_bounds.left_knee", "<"),
 }
 

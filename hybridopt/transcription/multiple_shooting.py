@@ -36,6 +36,7 @@ from hybridopt.transcription.contacts import ContactModel
 from hybridopt.transcription.costs import CostContext, add_domain_costs
 from hybridopt.transcription.nlp_builder import NLPBuilder
 from hybridopt.transcription.outputs import output_functions
+from hybridopt.transcription.scaling import VariableScales
 
 
 @dataclass
@@ -80,6 +81,7 @@ class GaitTranscription:
         # offsets set to a start's residuals, θ = 0 makes that start satisfy the curves, and raising θ pulls it onto
         # them in steps (see hybridopt.solve.continuation)
         self.homotopy = self.nlp.parameter("homotopy", 1, default=1.0)
+        self.scales = VariableScales.for_problem(config.variable_scaling, robot.mass, robot.effort_limit)
         self.homotopy_rows: list[tuple[str, int, int]] = []  # (offset parameter, first row, size)
         self.contact_models = {c.name: ContactModel(robot, c) for c in robot.contacts}
         self.n_out = len(config.outputs)
@@ -116,16 +118,20 @@ class GaitTranscription:
             model = self.contact_models[c]
             lo = np.full(model.dim, -np.inf)
             lo[model.normal_index] = 0.0  # unilateral contact
-            lam[c] = nlp.variable(f"{name}.lambda[{c}]", model.dim, n, lb=lo)
+            lam[c] = nlp.variable(f"{name}.lambda[{c}]", model.dim, n, lb=lo, scale=self.scales.force)
         return DomainVariables(
             index=i,
             domain=domain,
             Q=nlp.variable(f"{name}.q", robot.nq, n, lb=q_lo, ub=q_hi),
             V=nlp.variable(f"{name}.v", robot.nv, n, lb=-v_lim, ub=v_lim),
-            A=nlp.variable(f"{name}.a", robot.nv, n),
-            TAU=nlp.variable(f"{name}.tau", robot.nu, n, lb=-robot.effort_limit, ub=robot.effort_limit),
+            A=nlp.variable(f"{name}.a", robot.nv, n, scale=self.scales.acceleration),
+            TAU=nlp.variable(
+                f"{name}.tau", robot.nu, n, lb=-robot.effort_limit, ub=robot.effort_limit, scale=self.scales.torque
+            ),
             LAM=lam,
-            T=nlp.variable(f"{name}.duration", 1, 1, lb=domain.duration[0], ub=domain.duration[1]),
+            T=nlp.variable(
+                f"{name}.duration", 1, 1, lb=domain.duration[0], ub=domain.duration[1], scale=self.scales.duration
+            ),
             ALPHA=nlp.variable(
                 f"{name}.alpha",
                 self.n_out,
@@ -421,7 +427,7 @@ class GaitTranscription:
             m = self.contact_models[c]
             lo = np.full(m.dim, -np.inf)
             lo[m.normal_index] = 0.0
-            impulses[c] = nlp.variable(f"{label}.impulse[{c}]", m.dim, 1, lb=lo)
+            impulses[c] = nlp.variable(f"{label}.impulse[{c}]", m.dim, 1, lb=lo, scale=self.scales.impulse)
             joint, force = m.external_force(sym, kin_dv, impulses[c])
             fext[joint] = fext.get(joint, ca.SX.zeros(6)) + force
             nlp.constrain("impact_velocity", f"{label}[{c}]", m.velocity(sym, kin_plus))

@@ -18,6 +18,7 @@ class Block:
     name: str
     offset: int
     shape: tuple[int, int]
+    scale: np.ndarray | None = None  # per element (column-major): physical value = scale * NLP variable
 
     @property
     def size(self) -> int:
@@ -51,23 +52,35 @@ class NLPBuilder:
     _ng: int = 0
     _np: int = 0
 
-    def variable(self, name: str, rows: int, cols: int = 1, lb=-np.inf, ub=np.inf) -> ca.SX:
-        """A rows×cols block of decision variables; bounds broadcast to the block (column-major, like CasADi)."""
+    def variable(self, name: str, rows: int, cols: int = 1, lb=-np.inf, ub=np.inf, scale=1.0) -> ca.SX:
+        """A rows×cols block of decision variables; bounds broadcast to the block (column-major, like CasADi).
+
+        ``scale`` (a number or one per row) is the variable's typical magnitude in physical units: IPOPT sees the
+        physical value divided by it, so that forces of hundreds of newtons and durations of tenths of seconds
+        reach it as numbers of order one. The returned expression, bounds, :meth:`set_initial` and :meth:`value`
+        are all in physical units."""
         if name in self.blocks:
             raise KeyError(f"variable {name!r} defined twice")
+
+        def per_element(value) -> np.ndarray:
+            column = np.asarray(value, float).reshape(-1, 1) if np.ndim(value) else value
+            return np.broadcast_to(column, (rows, cols)).ravel(order="F")
+
         sym = ca.SX.sym(name, rows, cols)
         size = rows * cols
-        self.blocks[name] = Block(name, self._nx, (rows, cols))
+        scales = per_element(scale)
+        if not np.all(np.isfinite(scales) & (scales > 0)):
+            raise ValueError(f"variable {name!r}: scales must be positive and finite, got {scale!r}")
+        unscaled = bool(np.all(scales == 1.0))
+        self.blocks[name] = Block(name, self._nx, (rows, cols), None if unscaled else scales.copy())
         self.x.append(ca.vec(sym))
-        self.lbx.append(
-            np.broadcast_to(np.asarray(lb, float).reshape(-1, 1) if np.ndim(lb) else lb, (rows, cols)).ravel(order="F")
-        )
-        self.ubx.append(
-            np.broadcast_to(np.asarray(ub, float).reshape(-1, 1) if np.ndim(ub) else ub, (rows, cols)).ravel(order="F")
-        )
+        self.lbx.append(per_element(lb) / scales)
+        self.ubx.append(per_element(ub) / scales)
         self.x0.append(np.zeros(size))
         self._nx += size
-        return sym
+        if unscaled:
+            return sym
+        return sym * ca.DM(scales.reshape((rows, cols), order="F"))
 
     def parameter(self, name: str, size: int = 1, default: float | None = None) -> ca.SX:
         """A parameter of the NLP (fixed during a solve); one without a default must be given to every solve."""
@@ -137,11 +150,14 @@ class NLPBuilder:
         arr = np.asarray(value, float)
         if arr.size == block.size:
             arr = arr.reshape(block.shape, order="F")
-        x0[block.offset : block.offset + block.size] = np.broadcast_to(arr, block.shape).ravel(order="F")
+        values = np.broadcast_to(arr, block.shape).ravel(order="F")
+        x0[block.offset : block.offset + block.size] = values if block.scale is None else values / block.scale
 
     def value(self, x: np.ndarray, name: str) -> np.ndarray:
+        """Block ``name`` of the NLP vector ``x``, in physical units."""
         block = self.blocks[name]
-        return np.asarray(x[block.offset : block.offset + block.size]).reshape(block.shape, order="F")
+        values = np.asarray(x[block.offset : block.offset + block.size])
+        return (values if block.scale is None else values * block.scale).reshape(block.shape, order="F")
 
     def violations(self, g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> list[tuple[float, str, str]]:
         """(violation, group, label) per recorded row range, largest first."""

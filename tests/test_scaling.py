@@ -1,0 +1,110 @@
+"""Variable scaling: IPOPT sees physical values divided by their typical magnitudes; nothing else does."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from hybridopt.config import load_problem
+from hybridopt.gaitlib import GaitLibrary
+from hybridopt.model.robot import load_robot
+from hybridopt.solve.library import solve_problem
+from hybridopt.transcription.multiple_shooting import GaitTranscription
+from hybridopt.transcription.nlp_builder import NLPBuilder
+from hybridopt.transcription.scaling import VariableScales
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = ROOT / "robots" / "rabbit" / "run.yaml"
+
+
+def _two_blocks() -> tuple[NLPBuilder, ca.SX, ca.SX]:
+    nlp = NLPBuilder()
+    force = nlp.variable("force", 2, 3, lb=[0.0, -50.0], ub=[800.0, 50.0], scale=[400.0, 20.0])
+    angle = nlp.variable("angle", 2, 1, lb=-1.0, ub=1.0)
+    nlp.constrain("balance", "node", force[0, 0] - 100.0 * angle[0])
+    return nlp, force, angle
+
+
+def test_scaled_block_is_physical_everywhere_but_in_the_nlp_vector():
+    nlp, force, _ = _two_blocks()
+    physical = np.array([[100.0, 200.0, 300.0], [-5.0, 0.0, 5.0]])
+    x = nlp.initial_guess()
+    nlp.set_initial(x, "force", physical)
+    nlp.set_initial(x, "angle", [0.25, -0.5])
+    np.testing.assert_array_equal(nlp.value(x, "force"), physical)
+    np.testing.assert_array_equal(nlp.value(x, "angle").ravel(), [0.25, -0.5])
+    # IPOPT's numbers: divided by the row's scale, column-major like every block
+    np.testing.assert_allclose(x[:6], [0.25, -0.25, 0.5, 0.0, 0.75, 0.25])
+    np.testing.assert_array_equal(x[6:], [0.25, -0.5])
+    # the expression the transcription builds with is the physical value
+    expr = ca.Function("f", [nlp.problem()["x"]], [force])(x)
+    np.testing.assert_allclose(np.array(expr), physical, rtol=1e-15)
+    bounds = nlp.bounds()
+    np.testing.assert_allclose(bounds["lbx"][:6], np.tile([0.0, -2.5], 3))
+    np.testing.assert_allclose(bounds["ubx"][:6], np.tile([2.0, 2.5], 3))
+    np.testing.assert_array_equal(bounds["lbx"][6:], [-1.0, -1.0])
+
+
+def test_unit_scale_leaves_the_symbols_as_they_are():
+    nlp = NLPBuilder()
+    v = nlp.variable("v", 3, 1)
+    assert v.is_symbolic() and nlp.blocks["v"].scale is None
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, np.nan, np.inf, [1.0, 0.0]])
+def test_a_scale_that_is_not_a_positive_number_is_refused_with_the_variable_name(scale):
+    with pytest.raises(ValueError, match="variable 'lam'"):
+        NLPBuilder().variable("lam", 2, 4, scale=scale)
+
+
+def test_physical_scales_come_from_the_robot(g1):
+    s = VariableScales.physical(g1.mass, g1.effort_limit)
+    assert s.force == pytest.approx(g1.mass * 9.81)
+    np.testing.assert_array_equal(s.torque, g1.effort_limit)
+    assert VariableScales.physical(10.0, np.array([5.0, np.inf, 0.0])).torque.tolist() == [5.0, 1.0, 1.0]
+    with pytest.raises(ValueError, match="unknown variable scaling 'si'"):
+        VariableScales.for_problem("si", 1.0, np.ones(2))
+
+
+def test_g1_running_problem_scales_forces_torques_accelerations_and_durations(g1):
+    tr = GaitTranscription(g1, load_problem(ROOT / "robots" / "g1" / "run.yaml"))
+    blocks = tr.nlp.blocks
+    ss = "0_single_support"
+    assert np.all(blocks[f"{ss}.lambda[left_foot]"].scale == pytest.approx(g1.mass * 9.81))
+    np.testing.assert_array_equal(blocks[f"{ss}.tau"].scale.reshape(-1, order="F")[: g1.nu], g1.effort_limit)
+    assert blocks[f"{ss}.duration"].scale.tolist() == [0.1]
+    assert blocks[f"{ss}.q"].scale is None and blocks[f"{ss}.alpha"].scale is None
+
+
+def _rabbit_run(tmp_path: Path, scaling: str) -> Path:
+    text = RUN.read_text() + f"\nvariable_scaling: {scaling}\n"
+    problem = RUN.parent / f"_scaling_{scaling}_{tmp_path.name}.yaml"  # beside robot.yaml: relative paths hold
+    problem.write_text(text)
+    try:
+        out = tmp_path / f"{scaling}.h5"
+        solve_problem(problem, out, speeds=[1.4, 1.6], log=io.StringIO())
+    finally:
+        problem.unlink()
+    return out
+
+
+def test_scaled_and_unscaled_nlps_find_the_same_gaits(tmp_path: Path):
+    """Scaling changes IPOPT's path, not the problem: both land on the same RABBIT running gaits."""
+    plain, scaled = (GaitLibrary.open(_rabbit_run(tmp_path, s)) for s in ("none", "physical"))
+    for name in plain.names:
+        a, b = plain.gait(name), scaled.gait(name)
+        assert b.data.objective == pytest.approx(a.data.objective, rel=1e-6)
+        np.testing.assert_allclose(b.data.domain_durations, a.data.domain_durations, atol=1e-6)
+        np.testing.assert_allclose(b.data.q, a.data.q, atol=1e-5)
+        np.testing.assert_allclose(b.data.tau, a.data.tau, atol=1e-3)
+
+
+def test_rabbit_problem_keeps_si_units_unless_asked(rabbit):
+    tr = GaitTranscription(rabbit, load_problem(RUN))
+    assert tr.config.variable_scaling == "none"
+    assert all(b.scale is None for b in tr.nlp.blocks.values())
+    assert load_robot(ROOT / "robots" / "rabbit" / "robot.yaml").mass == pytest.approx(rabbit.mass)
