@@ -54,6 +54,13 @@ outputs:
 # slower gait from its neighbour's solution and multipliers
 cold_start: relaxed
 warm_start: multipliers
+# IPOPT sees forces / (m g), impulses / (m · 1 m/s), torques / effort limits, accelerations / 10 and durations / 0.1 s:
+# in SI units the relaxed stage wandered for 400 iterations without converging; scaled, it converges. With IPOPT's
+# rows scaled to gradients of at most 10 (default 100) the full 3.0 m/s problem then takes ~150 iterations (~300 at
+# the default) and the continuation stays on one branch per cadence
+variable_scaling: physical
+solver:
+  ipopt: {nlp_scaling_max_gradient: 10}
 friction: pyramid
 clearance: {contact: right_foot, min_height: 0.06}
 # keep it looking like running: an upright pelvis, feet that do not cross
