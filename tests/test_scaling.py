@@ -8,10 +8,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+import yaml
 
 from hybridopt.config import load_problem
 from hybridopt.gaitlib import GaitLibrary
-from hybridopt.model.robot import load_robot
 from hybridopt.solve.library import solve_problem
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 from hybridopt.transcription.nlp_builder import NLPBuilder
@@ -47,6 +47,7 @@ def test_scaled_block_is_physical_everywhere_but_in_the_nlp_vector():
     np.testing.assert_allclose(bounds["lbx"][:6], np.tile([0.0, -2.5], 3))
     np.testing.assert_allclose(bounds["ubx"][:6], np.tile([2.0, 2.5], 3))
     np.testing.assert_array_equal(bounds["lbx"][6:], [-1.0, -1.0])
+    np.testing.assert_array_equal(nlp.x_scale(), [400.0, 20.0] * 3 + [1.0, 1.0])
 
 
 def test_unit_scale_leaves_the_symbols_as_they_are():
@@ -75,20 +76,26 @@ def test_g1_running_problem_scales_forces_torques_accelerations_and_durations(g1
     blocks = tr.nlp.blocks
     ss = "0_single_support"
     assert np.all(blocks[f"{ss}.lambda[left_foot]"].scale == pytest.approx(g1.mass * 9.81))
-    np.testing.assert_array_equal(blocks[f"{ss}.tau"].scale.reshape(-1, order="F")[: g1.nu], g1.effort_limit)
+    tau = blocks[f"{ss}.tau"]
+    np.testing.assert_array_equal(tau.scale.reshape(tau.shape, order="F"), np.tile(g1.effort_limit[:, None], (1, 17)))
+    assert np.all(blocks[f"{ss}.a"].scale == 10.0)
+    assert np.all(blocks["1_flight.impulse[right_foot]"].scale == pytest.approx(g1.mass))
     assert blocks[f"{ss}.duration"].scale.tolist() == [0.1]
     assert blocks[f"{ss}.q"].scale is None and blocks[f"{ss}.alpha"].scale is None
 
 
+def _rabbit_problem(tmp_path: Path, scaling: str) -> Path:
+    data = yaml.safe_load(RUN.read_text())
+    data["robot"] = str(RUN.parent / data["robot"])
+    data["variable_scaling"] = scaling
+    problem = tmp_path / f"run_{scaling}.yaml"
+    problem.write_text(yaml.safe_dump(data))
+    return problem
+
+
 def _rabbit_run(tmp_path: Path, scaling: str) -> Path:
-    text = RUN.read_text() + f"\nvariable_scaling: {scaling}\n"
-    problem = RUN.parent / f"_scaling_{scaling}_{tmp_path.name}.yaml"  # beside robot.yaml: relative paths hold
-    problem.write_text(text)
-    try:
-        out = tmp_path / f"{scaling}.h5"
-        solve_problem(problem, out, speeds=[1.4, 1.6], log=io.StringIO())
-    finally:
-        problem.unlink()
+    out = tmp_path / f"{scaling}.h5"
+    solve_problem(_rabbit_problem(tmp_path, scaling), out, speeds=[1.4, 1.6], log=io.StringIO())
     return out
 
 
@@ -107,4 +114,19 @@ def test_rabbit_problem_keeps_si_units_unless_asked(rabbit):
     tr = GaitTranscription(rabbit, load_problem(RUN))
     assert tr.config.variable_scaling == "none"
     assert all(b.scale is None for b in tr.nlp.blocks.values())
-    assert load_robot(ROOT / "robots" / "rabbit" / "robot.yaml").mass == pytest.approx(rabbit.mass)
+    np.testing.assert_array_equal(tr.nlp.x_scale(), np.ones(tr.nlp.n_variables))
+
+
+def test_relaxed_problem_has_the_same_scaled_layout(tmp_path: Path, rabbit):
+    """A relaxed cold start hands its solution vector to the full problem as it is: same offsets, same scales."""
+    config = load_problem(_rabbit_problem(tmp_path, "physical"))
+    full = GaitTranscription(rabbit, config)
+    relaxed = GaitTranscription(rabbit, config, virtual_constraints=False)
+    assert any(b.scale is not None for b in full.nlp.blocks.values())
+    assert list(full.nlp.blocks) == list(relaxed.nlp.blocks)
+    for name, block in full.nlp.blocks.items():
+        other = relaxed.nlp.blocks[name]
+        assert (block.offset, block.shape) == (other.offset, other.shape), name
+        assert (block.scale is None) == (other.scale is None), name
+        if block.scale is not None:
+            np.testing.assert_array_equal(block.scale, other.scale)

@@ -74,11 +74,11 @@ HOMOTOPY_STEPS = (0.0, 0.5, 1.0)
 # this many halvings (0: none), before the neighbour's point alone and then a cold start: shorter continuation
 # steps are far cheaper than a cold start
 BRIDGE_DEPTH = 2
-# A warm start that has not converged in this many iterations (the G1 library's take up to 124) has lost its
+# A warm start that has not converged in this many iterations (the G1 library's take up to about 100) has lost its
 # neighbour: the bridge through a nearer speed is cheaper than letting it run to the cold start's limit
 WARM_MAX_ITER = 250
 # A relaxed cold start's first stage needs only the robot and the problem, not the full NLP: it runs in a forked
-# worker while the parent builds the full NLP's derivatives. Both are single-threaded (G1: a 45 s build beside a 90 s
+# worker while the parent builds the full NLP's derivatives. Both are single-threaded (G1: a 47 s build beside a 50 s
 # relaxed stage), so on two cores the build drops out of the library's wall time; the worker computes what the
 # parent would have, bit for bit. False: the relaxed stage runs in the parent, after the build.
 PARALLEL_COLD_START = True

@@ -82,7 +82,8 @@ def dependent_constraints(
     J = ca.DM(J_dm).full()
     lbg, ubg, lbx, ubx = bounds["lbg"], bounds["ubg"], bounds["lbx"], bounds["ubx"]
     binding = (lbg == ubg) | (np.abs(g - lbg) <= active_tol) | (np.abs(g - ubg) <= active_tol)
-    on_bound = (np.abs(x - lbx) <= active_tol) | (np.abs(x - ubx) <= active_tol)
+    unit = nlp.x_scale()  # active_tol in physical units, as for the rows
+    on_bound = (np.abs(x - lbx) * unit <= active_tol) | (np.abs(x - ubx) * unit <= active_tol)
     rows = np.flatnonzero(binding)
     A = J[rows][:, ~on_bound]
     # rank does not depend on units, but σ/σmax does: unit rows and columns first (one pass of each), so that a

@@ -32,8 +32,9 @@ DEFAULT_IPOPT: dict[str, Any] = {
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 # Starting from a neighbouring solution and its multipliers: a small barrier parameter and small pushes off the
 # bounds keep IPOPT near the given point instead of re-centring it (what a cold start must do). Not too small: the
-# G1 running chain 3.0 -> 1.1 m/s from the same start took 454 iterations with mu_init 1e-4, 460 with 3e-5, 648
-# with 1e-5 (one gait 184), 511 with 3e-4, 576 with 1e-3; the adaptive mu strategy failed at 1.1 m/s
+# G1 running chain 3.0 -> 1.1 m/s from the same start (measured in SI units, before the problem was scaled) took
+# 454 iterations with mu_init 1e-4, 460 with 3e-5, 648 with 1e-5 (one gait 184), 511 with 3e-4, 576 with 1e-3; the
+# adaptive mu strategy failed at 1.1 m/s
 WARM_START_IPOPT: dict[str, Any] = {
     "warm_start_init_point": "yes",
     "mu_init": 1e-4,
@@ -46,8 +47,8 @@ WARM_START_IPOPT: dict[str, Any] = {
 
 # Starting from a stored solution without its multipliers (solve --start-from): the point is kept as it is (no
 # push off the bounds) and IPOPT starts on the central path of a small barrier parameter, with bound multipliers
-# μ/slack. From the shipped G1 3.0 m/s gait this converges in 8 iterations; IPOPT's cold defaults, which re-centre
-# the point first, took 132 (more than the cold start's full problem).
+# μ/slack. From the shipped G1 3.0 m/s gait this converged in 8 iterations (12 since the problem is scaled); IPOPT's
+# cold defaults, which re-centre the point first, took 132 (more than the cold start's full problem).
 SEED_IPOPT: dict[str, Any] = {
     "mu_init": 1e-6,
     "bound_push": 1e-9,
@@ -110,6 +111,7 @@ class NLPSolver:
         self.build_time_s = time.perf_counter() - start
         self._instances: dict[tuple[str, int | None], ca.Function] = {("cold", None): self.solver}
         self.bounds = nlp.bounds()
+        self._x_scale = nlp.x_scale()
         self._g = ca.Function("g", [nlp.problem()["x"], nlp.problem()["p"]], [nlp.problem()["g"]])
 
     def _instance(self, options: dict[str, Any]) -> ca.Function:
@@ -162,7 +164,9 @@ class NLPSolver:
         status = "NaN in solution" if not np.all(np.isfinite(x)) else stats["return_status"]
         g = np.array(self._g(x, p)).ravel()
         worst = self.nlp.violations(g, bounds["lbg"], bounds["ubg"])
-        bound_violation = float(np.max(np.maximum(np.maximum(bounds["lbx"] - x, x - bounds["ubx"]), 0)))
+        # in physical units, like the constraint rows beside it (x and its bounds are in IPOPT's)
+        excess = np.maximum(np.maximum(bounds["lbx"] - x, x - bounds["ubx"]), 0) * self._x_scale
+        bound_violation = float(np.max(excess))
         result = SolveResult(
             x=x,
             lam_x=np.array(out["lam_x"]).ravel(),
@@ -185,8 +189,9 @@ class NLPSolver:
 # None: one Jacobian of the whole constraint vector. A number: differentiate blocks of about that many rows (whole
 # groups at a node); each block's graph is small, while one Jacobian of the whole graph sweeps all of it for every
 # colour (G1 running: 5.7 s instead of 38 s with 100 rows, and fewer instructions to evaluate). Blocks round
-# differently, and the G1 cold start (its relaxed stage) turned out sensitive to that: the whole Jacobian is the
-# default until that start is robust.
+# differently, and the G1 cold start (its relaxed stage) turned out sensitive to that: scaled, with 100-row blocks,
+# it went back to 400 iterations without converging (206 with the whole Jacobian), so the whole one stays the
+# default.
 JACOBIAN_BLOCK_ROWS: int | None = None
 
 

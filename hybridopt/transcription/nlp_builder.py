@@ -134,7 +134,17 @@ class NLPBuilder:
         objective = sum(self.costs.values()) if self.costs else ca.SX(0)
         return {"x": ca.vertcat(*self.x), "p": ca.vertcat(*self.p), "f": objective, "g": ca.vertcat(*self.g)}
 
+    def x_scale(self) -> np.ndarray:
+        """Per element of the NLP vector: physical value = x_scale * x (ones where a block is unscaled)."""
+        scale = np.ones(self._nx)
+        for block in self.blocks.values():
+            if block.scale is not None:
+                scale[block.offset : block.offset + block.size] = block.scale
+        return scale
+
     def bounds(self) -> dict[str, np.ndarray]:
+        """Bounds in IPOPT's units: lbx and ubx of a scaled block are its physical bounds divided by the scale
+        (like x, the solver's multipliers and every vector handed to IPOPT); g is physical."""
         return {
             "lbx": np.concatenate(self.lbx),
             "ubx": np.concatenate(self.ubx),

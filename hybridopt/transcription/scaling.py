@@ -4,8 +4,10 @@ In SI units a gait NLP mixes contact forces of hundreds of newtons, torques of t
 and durations of tenths of seconds with joint angles of order one. IPOPT's steps, its barrier terms and its
 convergence tests all measure in the units of the variables, so on the G1 running problem that mix made the
 relaxed cold start wander for hundreds of iterations; divided by these magnitudes it converges. Each NLP variable
-is the physical value divided by its scale (``NLPBuilder.variable(scale=...)``); everything outside the NLP
-vector (bounds, guesses, solutions, constraint expressions) stays in physical units.
+is the physical value divided by its scale (``NLPBuilder.variable(scale=...)``). What the transcription and its
+users see stays in physical units: the bounds given to ``variable``, ``set_initial``/``value``, guesses, seeds,
+extracted gaits, constraint expressions and reported violations. Only the vectors handed to IPOPT (x, lbx/ubx,
+the multipliers) are scaled.
 """
 
 from __future__ import annotations
