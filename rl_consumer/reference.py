@@ -94,6 +94,9 @@ class TorchGaitLibrary:
         derivative[..., :-1] = monomial[..., 1:] * self._powers[1:]  # d/ds in the same powers of s
         # value and slope coefficients side by side: one gather and one product per evaluation serve both
         self.coefficients = torch.stack((monomial, derivative), dim=-2)  # [G, nd, n, 2, M+1]
+        # one row per (gait, domain): a row gather (index_select) costs a fraction of a two-index gather
+        self._rows = self.coefficients.reshape(-1, 2 * self.coefficients.shape[2], degree + 1)
+        self._n_domains = self.coefficients.shape[1]
         standing = library.standing
         if standing is not None:  # a stored standing pose: its (first domain's) curve at s = 0
             self.standing_y = torch.tensor(np.asarray(standing.bezier)[0, :, 0], dtype=dtype)
@@ -132,10 +135,10 @@ class TorchGaitLibrary:
         T = sel.durations.gather(1, dom).squeeze(1)
         s = ((t - sel.ends.gather(1, dom).squeeze(1) + T) / T).clamp(0.0, 1.0)
         dom = dom.squeeze(1)
-        c = self.coefficients[sel.lo, dom]  # [N, n, 2, M+1]
+        c = self._rows.index_select(0, sel.lo * self._n_domains + dom)  # [N, 2n, M+1]
         if self.interpolate:
-            c = torch.lerp(c, self.coefficients[sel.hi, dom], sel.w[:, None, None, None])
-        values = (c * s[:, None, None, None] ** self._powers).sum(-1)  # [N, n, (y, dy/ds)]
+            c = torch.lerp(c, self._rows.index_select(0, sel.hi * self._n_domains + dom), sel.w[:, None, None])
+        values = torch.bmm(c, (s[:, None] ** self._powers)[:, :, None]).view(len(s), -1, 2)  # [N, n, (y, dy/ds)]
         return values[..., 0], values[..., 1] / T[:, None], dom
 
     def evaluate(
