@@ -11,7 +11,10 @@ fall within a second, so the env pays for resets, randomization draws and reset-
 env's own work per step (a few hundred small tensor operations) hardly depends on the batch size, so its share falls
 as the batch grows: one environment is all overhead, a training batch much less.
 
-    python benchmarks/env.py [--envs 1 16 64 128] [--steps 50] [--blocks 5] [--library PATH]
+Links collide as fitted capsules, as in training; `--body-collision meshes` runs the model with the link meshes
+(34 MB per environment's model, its physics ~1.5x slower).
+
+    python benchmarks/env.py [--envs 1 16 64 128] [--steps 50] [--blocks 5] [--library PATH] [--body-collision K]
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import torch
 from rl_consumer.config import DEFAULT_LIBRARY, EnvConfig
 from rl_consumer.env import G1RunEnv
 from rl_consumer.synthetic import cached_synthetic_library
-from rl_consumer.task import load_task
+from rl_consumer.task import BODY_COLLISION, load_task
 
 
 def raw_step(env: G1RunEnv) -> None:
@@ -71,6 +74,7 @@ def restore(env: G1RunEnv, states: list, forward: bool) -> None:
 def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> dict[str, float]:
     cfg = EnvConfig(num_envs=n)
     cfg.sim.num_threads = threads
+    cfg.sim.body_collision = task.body_collision
     if not falls:  # steady state: no episode ends, so no resets (a fallen robot keeps being simulated)
         cfg.terminations.illegal_contact, cfg.terminations.min_base_height = False, -1e9
     env = G1RunEnv(cfg, task=task)
@@ -129,13 +133,15 @@ def main() -> None:
     p.add_argument("--blocks", type=int, default=5)
     p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per core)")
     p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
+    p.add_argument("--body-collision", default="capsules", choices=BODY_COLLISION, help="link collision geometry")
     a = p.parse_args()
     torch.set_num_threads(1)
     library = Path(a.library) if a.library else DEFAULT_LIBRARY
     if not library.is_file():
         library = cached_synthetic_library(Path(tempfile.gettempdir()))
-    task = load_task(library)
-    print(f"G1 running env, 200 Hz physics, decimation 4, zero actions, library {library.name}")
+    task = load_task(library, body_collision=a.body_collision)
+    print(f"G1 running env, 200 Hz physics, decimation 4, zero actions, library {library.name}, "
+          f"{a.body_collision} for the links")  # fmt: skip
     print(f"{'envs':>5} {'episodes':>9} {'raw MuJoCo':>12} {'env':>12} {'overhead':>9} {'= read':>8} {'+ torch':>8}")
     print(f"{'':>5} {'':>9} {'steps/s':>12} {'steps/s':>12}")
     for falls in (False, True):

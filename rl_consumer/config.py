@@ -23,6 +23,9 @@ class SimConfig:
     decimation: int = 4  # code: 50 Hz policy
     episode_length_s: float = 20.0  # code
     num_threads: int = 0  # physics worker threads; 0 = one per CPU core
+    # ours: links other than the feet collide as capsules fitted to their meshes ("meshes": the meshes themselves,
+    # 34 MB per environment's model instead of 75 kB, physics ~1.5x slower); see rl_consumer/collision.py
+    body_collision: str = "capsules"
 
     @property
     def policy_dt(self) -> float:

@@ -54,7 +54,12 @@ class G1RunEnv(VecEnv):
     def __init__(self, cfg: EnvConfig, task: Task | None = None, backend: PhysicsBackend | None = None) -> None:
         self.cfg = cfg
         self.device = cfg.device
-        self.task = task or load_task(cfg.library, cfg.robot_file)
+        self.task = task or load_task(cfg.library, cfg.robot_file, cfg.sim.body_collision)
+        if self.task.body_collision != cfg.sim.body_collision:
+            raise ValueError(
+                f"the task's model has {self.task.body_collision} body collision, the config asks for "
+                f"{cfg.sim.body_collision}: load the task with load_task(..., body_collision=...)"
+            )
         t = self.task
         self.num_envs = cfg.num_envs
         self.num_actions = t.num_actions

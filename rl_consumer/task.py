@@ -29,8 +29,10 @@ from hybridopt.model.symmetry import mirrored_name
 from hybridopt.verify import find_robot_file, problem_of
 from rl_consumer import g1
 from rl_consumer.backend import add_state_sensors
+from rl_consumer.collision import replace_meshes_by_capsules
 
 _MODEL_CACHE: dict[tuple, mujoco.MjModel] = {}
+BODY_COLLISION = ("capsules", "meshes")
 
 
 @dataclass
@@ -49,7 +51,9 @@ class Task:
     robot: Robot
     problem: ProblemConfig
     library: GaitLibrary
-    model: mujoco.MjModel
+    model: mujoco.MjModel  # what is simulated
+    body_collision: str  # one of BODY_COLLISION: how bodies other than the feet collide in `model`
+    model_frames: tuple[str, ...]  # the frames `model` has sites for
     feet: tuple[str, str]  # contact names: (stored stance contact, its mirror) = (left_foot, right_foot)
     foot_sites: tuple[int, int]
     foot_bodies: tuple[int, int]
@@ -69,6 +73,11 @@ class Task:
     def num_actions(self) -> int:
         return self.robot.nu
 
+    def render_model(self) -> mujoco.MjModel:
+        """`model` with the link meshes, for pictures: the same bodies, joints, sites and sensors, so a state of
+        `model` shows as it is (built on first use: the meshes cost 0.6 s and 34 MB)."""
+        return build_model(self.robot, list(self.model_frames), self.feet, body_collision="meshes")
+
 
 def _output_frames(problem: ProblemConfig, swap: tuple[str, str]) -> list[str]:
     frames: list[str] = []
@@ -80,14 +89,21 @@ def _output_frames(problem: ProblemConfig, swap: tuple[str, str]) -> list[str]:
     return frames
 
 
-def build_model(robot: Robot, frames: list[str], feet: tuple[str, str]) -> mujoco.MjModel:
+def build_model(
+    robot: Robot, frames: list[str], feet: tuple[str, str], body_collision: str = "capsules"
+) -> mujoco.MjModel:
     """The MuJoCo twin plus a site at the origin of every body-frame output (e.g. ``pelvis``; contact frames
-    already have their sites) and the sensors the backend reads. Cached per robot file, since compiling the G1
+    already have their sites) and the sensors the backend reads; with `body_collision` "capsules" the link meshes
+    are replaced by fitted capsules (:mod:`rl_consumer.collision`). Cached per robot file, since compiling the G1
     meshes takes ~0.6 s."""
-    key = (str(robot.spec.file), tuple(frames), feet)
+    if body_collision not in BODY_COLLISION:
+        raise ValueError(f"body_collision must be one of {BODY_COLLISION}, not {body_collision!r}")
+    key = (str(robot.spec.file), tuple(frames), feet, body_collision)
     if key in _MODEL_CACHE:
         return _MODEL_CACHE[key]
     spec = build_mujoco_spec(robot)
+    if body_collision == "capsules":
+        replace_meshes_by_capsules(spec)
     have = {s.name for s in spec.sites}
     bodies = {b.name for b in spec.bodies}
     for frame in frames:
@@ -129,8 +145,9 @@ def _reference_states(robot: Robot, problem: ProblemConfig, library: GaitLibrary
     return out
 
 
-def load_task(library_path: str | Path, robot_file: str | Path | None = None) -> Task:
-    """Open the library, the robot it was solved for (model hashes must agree) and the problem it stores."""
+def load_task(library_path: str | Path, robot_file: str | Path | None = None, body_collision: str = "capsules") -> Task:
+    """Open the library, the robot it was solved for (model hashes must agree) and the problem it stores;
+    `body_collision` picks the simulated model's link geometry (see :func:`build_model`)."""
     library = GaitLibrary.open(library_path)
     robot_path = Path(robot_file) if robot_file else find_robot_file(library.header.robot)
     robot = load_robot(robot_path)
@@ -142,7 +159,8 @@ def load_task(library_path: str | Path, robot_file: str | Path | None = None) ->
     swap = robot.spec.symmetry.swap
     stance = robot.contact(problem.stance_contact)
     other = robot.contact(mirrored_name(stance.name, swap))
-    model = build_model(robot, [stance.frame, other.frame, *_output_frames(problem, swap)], (stance.name, other.name))
+    frames = [stance.frame, other.frame, *_output_frames(problem, swap)]
+    model = build_model(robot, frames, (stance.name, other.name), body_collision)
     frame_sites = {model.site(i).name: i for i in range(model.nsite)}
     joints = g1.default_joint_positions(robot.joint_names)
     default_qpos = _standing_qpos(model, robot, joints, frame_sites[stance.frame])
@@ -155,6 +173,8 @@ def load_task(library_path: str | Path, robot_file: str | Path | None = None) ->
         problem=problem,
         library=library,
         model=model,
+        body_collision=body_collision,
+        model_frames=tuple(frames),
         feet=(stance.name, other.name),
         foot_sites=(frame_sites[stance.frame], frame_sites[other.frame]),
         foot_bodies=(model.body(stance.body).id, model.body(other.body).id),

@@ -17,8 +17,10 @@ from rl_consumer.env import G1RunEnv
 
 class VideoRecorder:
     def __init__(self, env: G1RunEnv, width: int = 320, height: int = 240, every: int = 2) -> None:
-        backend = env.backend
-        self.model, self.data = backend.models[0], backend.datas[0]  # type: ignore[attr-defined]
+        # env 0's state, shown on the model with the link meshes (the simulated one may have capsules)
+        self.source = env.backend.datas[0]  # type: ignore[attr-defined]
+        self.model = env.task.render_model()
+        self.data = mujoco.MjData(self.model)
         try:
             self.renderer = mujoco.Renderer(self.model, height=height, width=width)
         except Exception as err:  # no GL context: name what is missing instead of a GL backtrace
@@ -36,6 +38,8 @@ class VideoRecorder:
     def __call__(self, env: G1RunEnv) -> None:
         self.count += 1
         if self.count % self.every == 0:
+            self.data.qpos[:], self.data.qvel[:] = self.source.qpos, self.source.qvel
+            mujoco.mj_forward(self.model, self.data)
             self.renderer.update_scene(self.data, camera=self.camera)
             self.frames.append(self.renderer.render().copy())
 
