@@ -2,10 +2,11 @@
 
 For 1, 16, 64 and 128 environments: `env.step` (physics + state read + reference, outputs, CLF rewards, observations,
 resets; under inference mode, as rsl-rl's runner calls it) beside stepping the very same MjModel/MjData objects on the
-same thread pool with nothing but `mj_step` (decimation 4, 200 Hz). Blocks alternate between the two; the raw block
-replays, step by step, the states the env block went through (mj_setState, untimed), so both simulate the same
-contacts under the same machine load. The median block is reported. Overhead = env time / raw time - 1 (target ≤ 25%);
-"read" is the backend's share beyond mj_step (state copies), "torch" the rest (reference, outputs, rewards,
+same thread pool with nothing but `mj_step` (decimation 4, 200 Hz: one `mj_step(m, d, 4)` call per environment).
+Blocks alternate between the two; the raw block replays, step by step, the states the env block went through
+(mj_setState, untimed), so both simulate the same contacts under the same machine load. The median block is
+reported. Overhead = env time / raw time - 1 (target ≤ 25%); "read" is the backend's share beyond mj_step (state
+copies, its split of the step into mj_step2 ... mj_step1), "torch" the rest (reference, outputs, rewards,
 observations, resets). Two regimes: episodes never end (steady state), and falls end them (zero actions: the robots
 fall within a second, so the env pays for resets, randomization draws and reset-state evaluation every step). The
 env's own work per step (a few hundred small tensor operations) hardly depends on the batch size, so its share falls
@@ -42,9 +43,7 @@ def raw_step(env: G1RunEnv) -> None:
 
     def work(chunk) -> None:
         for i in chunk:
-            m, d = backend.models[i], backend.datas[i]
-            for _ in range(decimation):
-                mujoco.mj_step(m, d)
+            mujoco.mj_step(backend.models[i], backend.datas[i], decimation)  # one call: the fastest way from Python
 
     if backend._pool is None:  # the benchmark reuses the backend's own threads
         work(backend._chunks[0])
