@@ -400,9 +400,10 @@ class _StopChainError(Exception):
 def _two_chains(stepper: _Stepper, first: GaitStep, rest: list[tuple[int, float]], table: _Table) -> None:
     """Every other speed in a forked worker, the others here: each chain takes steps twice as long as the
     library's, and the two run on two cores. The worker posts only each step's progress lines as it goes and
-    returns its steps (solutions, gaits) at the end. On the G1 running library the two chains land on the gaits
-    of one chain (the same cadence jump, objectives to the solver's tolerance). A failure is reported for the
-    first failed speed in speed order, whichever chain it was in and whenever it was seen."""
+    returns its steps (solutions, gaits) at the end. On the G1 running library the two chains land on the
+    family of one chain: the same branch change near 1.7 m/s, objectives equal to the printed digits except at
+    1.6 m/s (279.66 against 279.62). A failure is reported for the first failed speed in speed order, whichever
+    chain it was in and whenever it was seen."""
 
     def worker_chain(post: Post) -> list[GaitStep]:
         steps: list[GaitStep] = []

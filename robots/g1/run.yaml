@@ -54,10 +54,13 @@ outputs:
 # slower gait from its neighbour's solution and multipliers
 cold_start: relaxed
 warm_start: multipliers
+# as in the paper, every gait keeps the first one's half-gait duration (0.273 s) and slows down through its step
+# length. Solved unscaled, 1.1 m/s did not converge at that period; scaled, every gait does (1.1: 125 iterations)
+period: constant
 # IPOPT sees forces / (m g), impulses / (m · 1 m/s), torques / effort limits, accelerations / 10 and durations / 0.1 s:
 # in SI units the relaxed stage wandered for 400 iterations without converging; scaled, it converges. With IPOPT's
-# rows scaled to gradients of at most 10 (default 100) the full 3.0 m/s problem then takes ~150 iterations (~300 at
-# the default) and the continuation stays on one branch per cadence
+# rows scaled to gradients of at most 10 (default 100) the full 3.0 m/s problem then takes ~100-150 iterations (~300
+# at the default)
 variable_scaling: physical
 solver:
   ipopt: {nlp_scaling_max_gradient: 10}
