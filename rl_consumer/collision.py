@@ -30,6 +30,9 @@ def replace_meshes_by_capsules(spec: mujoco.MjSpec) -> int:
     geoms = [g for g in spec.geoms if g.type == _MESH]
     if not geoms:
         return 0
+    for g in geoms:  # a pose given other than as pos + quat would be applied twice below
+        if g.frame is not None or g.alt.type != mujoco.mjtOrientation.mjORIENTATION_QUAT:
+            raise ValueError(f"mesh geom {g.name or g.meshname!r} of body {g.parent.name!r}: pose not pos + quat")
     # The compiler fuses bodies welded by fixed joints, so a geom's compiled pose is in the frame of the body it
     # was fused into: a site at the origin of each geom's own body gives that body's pose in the compiled one
     markers: dict[str, mujoco.MjsSite] = {}
@@ -43,6 +46,8 @@ def replace_meshes_by_capsules(spec: mujoco.MjSpec) -> int:
     fitted = spec.compile()
     for g, marker in geom_marker:
         site, i = marker.id, g.id
+        if i < 0:
+            raise RuntimeError(f"mesh geom {g.meshname!r} of body {g.parent.name!r} is not in the compiled model")
         body_pos, body_quat = np.zeros(3), np.zeros(4)
         mujoco.mju_negPose(body_pos, body_quat, fitted.site_pos[site], fitted.site_quat[site])
         pos, quat = np.zeros(3), np.zeros(4)

@@ -47,7 +47,11 @@ def load_train_config(checkpoint: Path) -> TrainConfig:
     config = checkpoint.parent / "config.json"
     if not config.is_file():
         raise FileNotFoundError(f"{config} missing: play.py needs the config.json train.py writes beside checkpoints")
-    return from_dict(TrainConfig, json.loads(config.read_text()))
+    data = json.loads(config.read_text())
+    sim = data.setdefault("env", {}).setdefault("sim", {})
+    if "body_collision" not in sim:  # saved before links collided as capsules: evaluate on what it trained on
+        sim["body_collision"] = "meshes"
+    return from_dict(TrainConfig, data)
 
 
 def load_policy(env: G1RunEnv, cfg: TrainConfig, checkpoint: Path) -> torch.nn.Module:

@@ -135,10 +135,10 @@ class TorchGaitLibrary:
         T = sel.durations.gather(1, dom).squeeze(1)
         s = ((t - sel.ends.gather(1, dom).squeeze(1) + T) / T).clamp(0.0, 1.0)
         dom = dom.squeeze(1)
-        c = self._rows.index_select(0, sel.lo * self._n_domains + dom)  # [N, 2n, M+1]
+        c = self._rows.index_select(0, sel.lo * self._n_domains + dom)  # [N, 2n, M+1]; values: [N, n, (y, dy/ds)]
         if self.interpolate:
             c = torch.lerp(c, self._rows.index_select(0, sel.hi * self._n_domains + dom), sel.w[:, None, None])
-        values = torch.bmm(c, (s[:, None] ** self._powers)[:, :, None]).view(len(s), -1, 2)  # [N, n, (y, dy/ds)]
+        values = torch.bmm(c, (s[:, None] ** self._powers)[:, :, None]).view(len(s), c.shape[1] // 2, 2)
         return values[..., 0], values[..., 1] / T[:, None], dom
 
     def evaluate(

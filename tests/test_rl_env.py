@@ -141,10 +141,10 @@ def test_state_equals_every_mjdata_after_partial_resets_and_pushes(env):
     assert state.qpos[1, 0] == pytest.approx(qpos[0]) and state.qvel[3, 0] > 0.4
 
 
-
-def test_backend_step_is_plain_mj_step_bit_for_bit(env):
+def test_backend_step_is_plain_mj_step_bit_for_bit(library):
     """The backend splits a policy step into mj_step2, mj_step(n - 1), mj_step1: the same physics as n plain
     mj_step calls from the same state and controls, to the last bit."""
+    env = G1RunEnv(_config(library))
     backend = env.backend
     env.step(torch.zeros(N, env.num_actions))
     copies = []
@@ -162,6 +162,8 @@ def test_backend_step_is_plain_mj_step_bit_for_bit(env):
         d, kinematic = backend.datas[i], m.sensor("foot0").adr[0]  # contact sensors: the last solve's, not compared
         assert np.array_equal(d.qpos, twin.qpos) and np.array_equal(d.qvel, twin.qvel)
         assert np.array_equal(d.sensordata[:kinematic], twin.sensordata[:kinematic])
+    env.close()
+
 
 def test_low_base_is_a_fall(library):
     env = G1RunEnv(_config(library, terminations__min_base_height=5.0))

@@ -136,3 +136,16 @@ def test_config_round_trips_through_json():
     rsl = back.rsl_rl()
     assert rsl["algorithm"]["desired_kl"] == 0.01 and rsl["algorithm"]["num_mini_batches"] == 4
     assert rsl["actor"]["hidden_dims"] == [64, 32] and rsl["obs_groups"] == {"actor": ["policy"], "critic": ["critic"]}
+
+
+def test_a_checkpoint_config_from_before_capsules_is_evaluated_on_meshes(tmp_path):
+    """config.json files written before links collided as capsules lack the key: play.py evaluates such a
+    policy on the mesh geometry it trained on; a current config keeps its own value."""
+    from rl_consumer.config import TrainConfig, to_dict
+
+    data = to_dict(TrainConfig())
+    del data["env"]["sim"]["body_collision"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert load_train_config(tmp_path / "model_1.pt").env.sim.body_collision == "meshes"
+    (tmp_path / "config.json").write_text(json.dumps(to_dict(TrainConfig())))
+    assert load_train_config(tmp_path / "model_1.pt").env.sim.body_collision == "capsules"
