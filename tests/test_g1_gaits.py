@@ -63,6 +63,20 @@ def test_g1_standing_pose_solves_and_verifies_with_mujoco(tmp_path: Path):
     assert np.abs(gait.v).max() < 1e-3  # standing still
     assert np.all(gait.contact_wrench[:, :, 2] > 0.2 * robot.mass * 9.81)  # both feet carry weight
     assert 0.6 < gait.q[0, 2] < 0.8  # pelvis height of a standing G1
+    assert gait.solver_status == "Solve_Succeeded"  # converged, not stopped at "acceptable"
+    import pinocchio as pin
+
+    stance = tr.contact_models[config.stance_contact].contact.frame_id
+    pin.framesForwardKinematics(robot.model, robot.data, gait.q[0])
+    assert abs(robot.data.oMf[stance].translation[1]) < 1e-8  # the lateral gauge: the stance foot at y = 0
+    # no binding rows depend on each other at the solution (the last-node holds repeated the periodicity; an
+    # even interval count added the trapezoidal rule's alternating mode); step_length = 0·T sits on the bound
+    # step_length ≥ 0, which leaves its row empty in the diagnostic's reduced matrix, the only one allowed
+    from hybridopt.solve.degeneracy import dependent_constraints
+    from hybridopt.solve.seed import decision_vector
+
+    report = dependent_constraints(tr.nlp, decision_vector(tr, gait.data), tr.parameters(0.0))
+    assert [{g for g, *_ in d.rows} for d in report.dependencies] == [{"speed"}], report.describe(1e-6)
 
 
 @pytest.mark.slow

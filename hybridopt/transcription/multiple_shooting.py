@@ -216,7 +216,7 @@ class GaitTranscription:
                 ci = self._contact_index(c)
                 p0 = outs[0]["positions"][3 * ci : 3 * ci + 3]
                 R0 = ca.reshape(outs[0]["rotations"][9 * ci : 9 * ci + 9], 3, 3)
-                for k in range(1, n):
+                for k in range(1, n - 1 if self._hold_closed_by_periodicity(dv, c) else n):
                     p = outs[k]["positions"][3 * ci : 3 * ci + 3]
                     R = ca.reshape(outs[k]["rotations"][9 * ci : 9 * ci + 9], 3, 3)
                     nlp.constrain(f"hold[{c}]", f"{label}[{k}]", m.hold_residual(p - p0, R0, R))
@@ -288,6 +288,11 @@ class GaitTranscription:
         # translation gauge: the stance contact starts at x = 0
         ci = self._contact_index(stance)
         nlp.constrain("gauge", "x0", self.node_outputs[0][0]["positions"][3 * ci])
+        if robot.free_flyer and not self.system.mirror:
+            # the mirror's y ↦ −y pins a half-gait to the line y = 0; without it nothing depends on where a
+            # free-floating robot's motion happens sideways: a direction of zero curvature that IPOPT regularizes
+            # at every iteration (the G1 standing pose drifted 36 m along it)
+            nlp.constrain("gauge", "y0", self.node_outputs[0][0]["positions"][3 * ci + 1])
         total = sum(dv.T for dv in self.domains)
         nlp.constrain("speed", "step", self.step_length - self.speed * total)
         self.period_row: int | None = None
@@ -350,6 +355,16 @@ class GaitTranscription:
                 "integration", f"{label}[{k}]", Q[:, k + 1] - self.robot.symbolic.integrate(Q[:, k], q_step)
             )
             self.nlp.constrain("integration", f"{label}[{k}]", V[:, k + 1] - V[:, k] - v_step)
+
+    def _hold_closed_by_periodicity(self, dv: DomainVariables, contact: str) -> bool:
+        """True where the periodicity rows already say what the last node's hold of ``contact`` says: the
+        contact is held through the whole cycle (a standing pose), and the cycle returns without relabelling or
+        impact. Both rows at once are linearly dependent (for the G1 standing pose 12 of them), a singular KKT
+        matrix on which IPOPT crawled: 728 iterations to "acceptable" instead of converging."""
+        last = dv.index == len(self.domains) - 1
+        reset = self.system.transitions[dv.index].reset.kind
+        held_throughout = all(contact in d.domain.contacts for d in self.domains)
+        return last and not self.system.mirror and reset is not ResetKind.IMPACT and held_throughout
 
     def _output_is_held(self, out, domain: Domain) -> bool:
         held_frames = {self.contact_models[c].frame for c in domain.contacts}

@@ -7,7 +7,10 @@ mirror: false
 domains:
   - name: double_support
     contacts: [left_foot, right_foot]
-    intervals: 6
+    # odd: with an even count the trapezoidal rule's alternating mode (v_k = −v_{k+1} moves no position) makes the
+    # two feet's holds linearly dependent over the cycle (12 rows), and IPOPT crawled (728 iterations to
+    # "acceptable"; 10 to convergence with 5)
+    intervals: 5
     duration: [0.5, 0.5]
     exit: {reset: identity}
 outputs:
