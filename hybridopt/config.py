@@ -86,6 +86,7 @@ class ProblemConfig:
     integrator: str = "trapezoidal"
     warm_start: str = "primal"  # or "multipliers": continuation passes the neighbour's multipliers, IPOPT warm
     cold_start: str = "direct"  # or "relaxed" / "homotopy": see COLD_STARTS
+    continuation: str = "sequential"  # or "interleaved": see CONTINUATIONS
     ground_margin: float = 0.0  # m: free contacts' least height at the nodes between leaving and reaching the ground
     period: str | float = "free"  # the half-gait duration over the library: see PERIODS
     variable_scaling: str = "none"  # or "physical": see VARIABLE_SCALINGS
@@ -153,6 +154,10 @@ def _output(sec: Section, index: int) -> OutputSpec:
 
 
 INTEGRATORS = ("trapezoidal", "semi_implicit_euler")
+# How the speeds after the first are reached. sequential: each from the one before it. interleaved: on two cores,
+# every other speed in a worker process, so each of the two chains steps twice as far; faster where the family is
+# smooth, riskier where it bends (G1 running, 1.1 m/s: 309 iterations from 1.3 m/s against 43 from 1.2 m/s)
+CONTINUATIONS = ("sequential", "interleaved")
 
 
 def _choice(root: Section, key: str, choices: tuple[str, ...]) -> str:
@@ -239,6 +244,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "integrator",
             "cold_start",
             "warm_start",
+            "continuation",
             "period",
             "variable_scaling",
         }
@@ -344,6 +350,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         integrator=_choice(root, "integrator", INTEGRATORS),
         cold_start=_choice(root, "cold_start", COLD_STARTS),
         warm_start=_choice(root, "warm_start", ("primal", "multipliers")),
+        continuation=_choice(root, "continuation", CONTINUATIONS),
         variable_scaling=_choice(root, "variable_scaling", VARIABLE_SCALINGS),
         text=text,
     )

@@ -125,8 +125,11 @@ def test_a_seeded_start_starts_no_worker(monkeypatch):
 WALK_SPEEDS = [0.35, 0.45, 0.55, 0.65, 0.75, 0.85]
 
 
-def _walk_library(monkeypatch, min_solve_s: float, fork: bool = True, speeds=WALK_SPEEDS):
+def _walk_library(
+    monkeypatch, min_solve_s: float, fork: bool = True, speeds=WALK_SPEEDS, continuation_kind: str = "interleaved"
+):
     _, config, tr = build(WALK)
+    tr.config = dataclasses.replace(config, continuation=continuation_kind)  # the NLP does not depend on it
     monkeypatch.setattr(continuation, "PARALLEL_CHAINS_MIN_SOLVE_S", min_solve_s)
     monkeypatch.setattr(continuation, "usable_cores", lambda: 2)
     monkeypatch.setattr(forked, "can_fork", lambda: fork)
@@ -140,11 +143,13 @@ def test_two_interleaved_chains_give_the_one_chain_library(monkeypatch):
     parallel, log = _walk_library(monkeypatch, 0.0)
     inline, _ = _walk_library(monkeypatch, 0.0, fork=False)
     single, _ = _walk_library(monkeypatch, float("inf"))
+    sequential, _ = _walk_library(monkeypatch, 0.0, continuation_kind="sequential")  # the default: one chain
     names = [continuation.gait_name(s) for s in WALK_SPEEDS]
     assert list(parallel.gaits) == list(inline.gaits) == list(single.gaits) == names
     rows = [line.split()[0] for line in log.splitlines() if line.strip()[:1].isdigit() and "Solve" in line]
     assert rows == [f"{s:.3f}" for s in WALK_SPEEDS]
     assert parallel.iterations == inline.iterations and len(parallel.solve_times_s) == len(WALK_SPEEDS)
+    assert sequential.iterations == single.iterations and parallel.iterations != single.iterations
     for name in names:
         a, b, c = parallel.gaits[name], inline.gaits[name], single.gaits[name]
         for attribute in ("q", "v", "tau", "bezier", "domain_durations"):
@@ -157,7 +162,9 @@ def test_one_core_runs_everything_in_this_process(monkeypatch):
     monkeypatch.setattr(continuation, "ForkedTask", lambda *a, **k: pytest.fail("forked on one core"))
     monkeypatch.setattr(continuation, "usable_cores", lambda: 1)
     monkeypatch.setattr(continuation, "PARALLEL_CHAINS_MIN_SOLVE_S", 0.0)
-    report = continuation.solve_library(_relaxed_rabbit_run(), [1.6, 1.5, 1.4], log=None)
+    tr = _relaxed_rabbit_run()
+    tr.config = dataclasses.replace(tr.config, continuation="interleaved")
+    report = continuation.solve_library(tr, [1.6, 1.5, 1.4], log=None)
     assert len(report.gaits) == 3 and report.relaxed_stage_s > 0.0
 
 

@@ -52,6 +52,11 @@ CASES = {
         "list of output names",
     ),
     "bad warm start": (lambda d: d.update(warm_start="dual"), "warm_start", "expected one of primal, multipliers"),
+    "bad continuation": (
+        lambda d: d.update(continuation="parallel"),
+        "continuation",
+        "expected one of sequential, interleaved",
+    ),
     "negative ground margin": (lambda d: d.update(ground_margin=-0.01), "ground_margin", "expected >= 0"),
     "unknown period": (lambda d: d.update(period="fixed"), "period", "expected one of free, constant"),
     "period outside the durations": (lambda d: d.update(period=5.0), "period", "outside the domains' total"),

@@ -398,6 +398,42 @@ def test_a_failed_warm_start_is_bridged_through_halfway_speeds(tmp_path: Path, m
     assert library.names == ["v1_400", "v1_700"] and all(c.ok for c in checks), [c.failures for c in checks]
 
 
+def test_every_solve_from_a_neighbour_is_capped(tmp_path: Path, monkeypatch):
+    """A gait whose neighbours lead nowhere must fail fast into the cold start, not run to IPOPT's own limit: on
+    the G1 library a retry from the neighbour's point without a cap ran for more than 30 minutes. Here every solve
+    from a solution fails; each of them, the bridges and the retry from the neighbour's point included, runs
+    under ``WARM_MAX_ITER``, and the cold start lands the gait."""
+    from hybridopt.solve import continuation
+    from hybridopt.solve.nlp import NLPSolver
+
+    data = yaml.safe_load(RUN.read_text())
+    data["robot"] = str(RUN.parent / "robot.yaml")
+    data["warm_start"] = "multipliers"
+    problem = tmp_path / "run_capped.yaml"
+    problem.write_text(yaml.safe_dump(data))
+    solutions: set[bytes] = set()
+    from_solution: list[int | None] = []
+    real_solve = NLPSolver.solve
+
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, raise_on_failure=True, bounds=None, max_iter=None):
+        result = real_solve(self, x0, p, lam_x0, lam_g0, raise_on_failure=False, bounds=bounds, max_iter=max_iter)
+        if np.asarray(x0).tobytes() in solutions:
+            from_solution.append(max_iter)
+            result.status = "Maximum_Iterations_Exceeded"  # no neighbour helps, by this test's rule
+        elif result.converged:
+            solutions.add(result.x.tobytes())
+        return result
+
+    monkeypatch.setattr(NLPSolver, "solve", solve)
+    out = tmp_path / "run_capped.h5"
+    solve_problem(problem, out, speeds=[1.4, 1.5], log=io.StringIO())
+    # the warm start, its two bridges' first halves and the retry from the neighbour's point
+    assert len(from_solution) == 4, from_solution
+    assert set(from_solution) == {continuation.WARM_MAX_ITER}
+    checks, library = verify_library(out)
+    assert library.names == ["v1_400", "v1_500"] and all(c.ok for c in checks), [c.failures for c in checks]
+
+
 def test_solve_iteration_limit_is_per_call():
     """``max_iter`` caps one solve (the continuation's warm starts) without changing the solver's own limit."""
     from hybridopt.solve.initial_guess import initial_guess

@@ -8,8 +8,8 @@ constant`` every gait after the first keeps the first one's half-gait duration (
 length alone, as the paper builds its library); with a number, every gait has that duration. A warm start that
 fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start. On more than
 one core, a relaxed cold start runs its first stage in a worker process during the NLP build
-(:data:`PARALLEL_COLD_START`), and the continuation runs as two interleaved chains, every other speed in a worker
-(:data:`PARALLEL_CHAINS_MIN_SOLVE_S`).
+(:data:`PARALLEL_COLD_START`), and with ``continuation: interleaved`` the gaits after it run as two interleaved
+chains, every other speed in a worker (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`).
 """
 
 from __future__ import annotations
@@ -75,14 +75,15 @@ HOMOTOPY_STEPS = (0.0, 0.5, 1.0)
 # steps are far cheaper than a cold start
 BRIDGE_DEPTH = 2
 # A warm start that has not converged in this many iterations (the G1 library's take up to about 100) has lost its
-# neighbour: the bridge through a nearer speed is cheaper than letting it run to the cold start's limit
+# neighbour: the bridge through a nearer speed is cheaper than letting it run to the cold start's limit. The retry
+# from the neighbour's point has the same cap (without it, one G1 retry ran for more than 30 minutes)
 WARM_MAX_ITER = 250
 # A relaxed cold start's first stage needs only the robot and the problem, not the full NLP: it runs in a forked
 # worker while the parent builds the full NLP's derivatives. Both are single-threaded (G1: a 47 s build beside a 50 s
 # relaxed stage), so on two cores the build drops out of the library's wall time; the worker computes what the
 # parent would have, bit for bit. False: the relaxed stage runs in the parent, after the build.
 PARALLEL_COLD_START = True
-# After the first gait, a continuation whose solves take seconds runs as two interleaved chains, every other speed
+# After the first gait, an interleaved continuation whose solves take seconds runs as two chains, every other speed
 # in a forked worker (each chain steps twice as far, the two use two cores); cheaper solves are not worth a process
 PARALLEL_CHAINS_MIN_SOLVE_S = 1.0
 
@@ -146,9 +147,8 @@ def solve_library(
 
     ``log`` receives the progress table: "stdout" (the default, looked up at call time), a stream, or None.
     ``start`` (a decision vector and where it came from, see :mod:`hybridopt.solve.seed`) replaces the cold start
-    of the first speed; if IPOPT does not converge from it, the cold start follows. After the first speed the
-    continuation may run as two interleaved chains on two cores (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`).
-    """
+    of the first speed; if IPOPT does not converge from it, the cold start follows. After the first speed an
+    ``interleaved`` continuation runs as two chains on two cores (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`)."""
     log = sys.stdout if log == "stdout" else log
     began = time.perf_counter()
     # the half-gait duration every solve is held to (None: free); a "constant" period is the first gait's
@@ -205,7 +205,8 @@ def solve_library(
             stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
         rest = list(enumerate(speeds))[1:]
         chains_began = time.perf_counter()
-        if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2 and _parallel():
+        interleaved = tr.config.continuation == "interleaved"
+        if interleaved and first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2 and _parallel():
             _two_chains(stepper, first, rest, table)
         else:
             stepper.chain(first, rest, table.add)
@@ -280,7 +281,11 @@ class _Stepper:
             result = self.reach(previous.result, previous.speed, speed, bounds, BRIDGE_DEPTH, out)
             if not result.converged and self.multipliers:  # the neighbour's multipliers misled IPOPT: its point
                 retry = self.solver.solve(
-                    previous.result.x, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds
+                    previous.result.x,
+                    self.tr.parameters(speed),
+                    raise_on_failure=False,
+                    bounds=bounds,
+                    max_iter=WARM_MAX_ITER,
                 )
                 result = _accumulate(result, retry)
             if not result.converged:  # retry from the independent initial guess before giving up

@@ -54,16 +54,24 @@ outputs:
 # slower gait from its neighbour's solution and multipliers
 cold_start: relaxed
 warm_start: multipliers
-# as in the paper, every gait keeps the first one's half-gait duration (0.273 s) and slows down through its step
-# length. Solved unscaled, 1.1 m/s did not converge at that period; scaled, every gait does (1.1: 125 iterations)
+# as in the paper, every gait keeps the first one's half-gait duration (0.276 s) and slows down through its step
+# length. Solved unscaled, 1.1 m/s did not converge at that period; scaled, and with the optimality tolerance
+# below, every gait does (1.1: 43 iterations)
 period: constant
 # IPOPT sees forces / (m g), impulses / (m · 1 m/s), torques / effort limits, accelerations / 10 and durations / 0.1 s:
 # in SI units the relaxed stage wandered for 400 iterations without converging; scaled, it converges. With IPOPT's
 # rows scaled to gradients of at most 10 (default 100) the full 3.0 m/s problem then takes ~100-150 iterations (~300
 # at the default)
 variable_scaling: physical
+# Optimality to 1e-6 (IPOPT's default 1e-8); feasibility stays at 1e-9 (constr_viol_tol). At the slow end many
+# posture bounds bind together with their mirror images, the multipliers are not unique and the dual
+# infeasibility will not settle: at 1e-8, started from a stored 1.1 m/s gait, IPOPT was within 2e-5 of the
+# objective in 24 iterations, then wandered through restoration phases for 218 more; from the 1.2 m/s gait it did
+# not finish in 300 (at 1e-6: 100)
 solver:
-  ipopt: {nlp_scaling_max_gradient: 10}
+  ipopt: {nlp_scaling_max_gradient: 10, tol: 1.0e-6}
+# each gait from the one before it; "interleaved" (two chains, steps of 0.2 m/s) took 309 iterations at 1.1 m/s
+continuation: sequential
 friction: pyramid
 clearance: {contact: right_foot, min_height: 0.06}
 # keep it looking like running: an upright pelvis, feet that do not cross
