@@ -8,9 +8,10 @@ warm-started from the previous one. The whole library is solved ``--repeat`` tim
 The G1 running library (20 gaits, 3.0 → 1.1 m/s, 27 outputs) is solved once (minutes): its cold start at the fastest
 speed (the relaxed problem's build and solve, then the full problem), the warm-started gaits, and the whole library
 with its build, against the issue's targets on a 2-core machine; with ``--g1-start-from`` also the re-solve that
-starts from a stored library instead of the cold start. The relaxed stage runs beside the NLP build and the warm
-starts as two chains on two cores, so per-gait seconds (each measured while the other core is busy too) add up to
-more than the wall times, which are printed beside them: the warm target is read as 5 s per gait of wall time.
+starts from a stored library instead of the cold start. The relaxed stage runs beside the NLP build (and with
+``continuation: interleaved`` the warm starts as two chains on two cores), so per-gait seconds, each measured while
+the other core may be busy too, can add up to more than the wall times printed beside them: the warm target is read
+as 5 s per gait of wall time.
 
     python benchmarks/solve.py [--problem robots/rabbit/walk.yaml] [--repeat 3] [--g1 | --no-g1] [--ipopt k=v ...]
                                [--g1-start-from library/g1_run.h5]
@@ -85,7 +86,7 @@ def print_g1_restart(run: dict, start_from: Path) -> None:
     print(f"{'3.0 m/s from the stored gait':<44} {run['first_s']:9.1f} {its[0]:11d}")
     warm = np.array(run["warm_s"])
     print(f"{'warm-started gaits: mean':<44} {warm.mean():9.2f} {statistics.mean(its[1:]):11.1f}")
-    print(f"{'warm-started gaits: wall time (two chains)':<44} {run['continuation_wall_s']:9.1f}")
+    print(f"{'warm-started gaits: wall time':<44} {run['continuation_wall_s']:9.1f}")
     print(f"{'NLP build (once for the library)':<44} {run['build_s']:9.1f}")
     print(f"{'whole library incl. transcription and build':<44} {run['wall_s']:9.1f}")
 
@@ -112,7 +113,7 @@ def print_g1(run: dict) -> None:
     )
     print(f"{'warm-started gaits: max':<44} {warm.max():9.2f} {max(its[1:]):11d} {'':>11}")
     print(
-        f"{'warm-started gaits: wall time (two chains)':<44} {run['continuation_wall_s']:9.1f} {'':>11} "
+        f"{'warm-started gaits: wall time':<44} {run['continuation_wall_s']:9.1f} {'':>11} "
         f"{G1_TARGETS['warm_mean'] * (run['gaits'] - 1):11.0f}"
     )
     print(f"{'share of solve time in IPOPT (linear algebra)':<44} {100 * run['linear_algebra_share']:8.0f}%")
