@@ -280,14 +280,7 @@ class _Stepper:
             bounds = self.tr.bounds(self.solver.bounds, self.period)
             result = self.reach(previous.result, previous.speed, speed, bounds, BRIDGE_DEPTH, out)
             if not result.converged and self.multipliers:  # the neighbour's multipliers misled IPOPT: its point
-                retry = self.solver.solve(
-                    previous.result.x,
-                    self.tr.parameters(speed),
-                    raise_on_failure=False,
-                    bounds=bounds,
-                    max_iter=WARM_MAX_ITER,
-                )
-                result = _accumulate(result, retry)
+                result = _accumulate(result, self.warm(previous.result, speed, bounds, multipliers=False))
             if not result.converged:  # retry from the independent initial guess before giving up
                 result = _accumulate(result, self.cold(speed, bounds, out))
             step = self._step(index, speed, result, out)
@@ -302,8 +295,12 @@ class _Stepper:
             return homotopy_solve(self.solver, self.tr, x0, speed, out, bounds)
         return self.solver.solve(x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds)
 
-    def warm(self, start: SolveResult, speed: float, bounds: dict[str, np.ndarray]) -> SolveResult:
-        lam_x, lam_g = (start.lam_x, start.lam_g) if self.multipliers else (None, None)
+    def warm(
+        self, start: SolveResult, speed: float, bounds: dict[str, np.ndarray], multipliers: bool = True
+    ) -> SolveResult:
+        """From a neighbour's solution (its multipliers too if the problem asks and ``multipliers``), capped at
+        :data:`WARM_MAX_ITER`."""
+        lam_x, lam_g = (start.lam_x, start.lam_g) if self.multipliers and multipliers else (None, None)
         return self.solver.solve(
             start.x,
             self.tr.parameters(speed),
