@@ -290,7 +290,7 @@ def test_multiplier_warm_start_continues_the_family_in_few_iterations(tmp_path: 
     assert all(0 < f < t for f, t in zip(report.function_times_s, report.solve_times_s, strict=True))
 
 
-def testconstraint_jacobian_in_row_blocks_equals_the_whole_one():
+def test_constraint_jacobian_in_row_blocks_equals_the_whole_one():
     """The block-wise Jacobian (a faster build) is the same matrix as the Jacobian of the whole constraint vector."""
     import casadi as ca
 
@@ -307,6 +307,27 @@ def testconstraint_jacobian_in_row_blocks_equals_the_whole_one():
     a, b = whole(point, p).full(), blocks(point, p).full()
     assert np.abs(a).max() > 1.0
     np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+
+
+def test_a_solve_with_the_blockwise_jacobian_lands_on_the_whole_jacobians_gait():
+    """The continuation's NLP differentiates its constraints in row blocks, the relaxed stage the whole vector: the
+    two only round differently, so from the same start they reach the same gait, and a warm start (MUMPS scaled,
+    see WARM_START_IPOPT) from it stays there."""
+    from hybridopt.solve.initial_guess import relaxed_guess
+    from hybridopt.solve.library import build
+    from hybridopt.solve.nlp import JACOBIAN_BLOCK_ROWS, WARM_START_IPOPT, NLPSolver
+
+    assert JACOBIAN_BLOCK_ROWS is not None
+    assert WARM_START_IPOPT["mumps_scaling"] != 0  # the slow end of the G1 library needs it
+    _, config, tr = build(RUN)
+    x0 = relaxed_guess(tr, 1.6)
+    blocks = NLPSolver(tr.nlp, config.ipopt, jacobian_block_rows=JACOBIAN_BLOCK_ROWS)
+    whole = NLPSolver(tr.nlp, config.ipopt, jacobian_block_rows=None)
+    a, b = whole.solve(x0, tr.parameters(1.6)), blocks.solve(x0, tr.parameters(1.6))
+    assert b.objective == pytest.approx(a.objective, rel=1e-8)
+    np.testing.assert_allclose(b.x, a.x, atol=1e-6)
+    again = blocks.solve(b.x, tr.parameters(1.6), b.lam_x, b.lam_g)
+    assert again.iterations <= 5 and again.objective == pytest.approx(b.objective, rel=1e-9)
 
 
 @pytest.mark.parametrize("period", ["constant", 0.3])

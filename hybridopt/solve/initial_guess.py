@@ -201,7 +201,7 @@ def relaxed_solution(
 ) -> RelaxedStart:
     """Solve the problem of ``tr`` without its virtual constraints from :func:`initial_guess`: the first stage of
     :func:`relaxed_guess`, self-contained so that it can run in a worker process while the full NLP is built."""
-    from hybridopt.solve.nlp import NLPSolver
+    from hybridopt.solve.nlp import RELAXED_JACOBIAN_BLOCK_ROWS, NLPSolver
 
     began = time.perf_counter()
     # held to ``period`` or not at all: with a free period the relaxed NLP has no period row (one row, even an
@@ -209,7 +209,7 @@ def relaxed_solution(
     config = dataclasses.replace(tr.config, period="free" if period is None else period)
     relaxed = GaitTranscription(tr.robot, config, virtual_constraints=False)
     # the relaxed solution is only a start: a bounded effort, and an unconverged but feasible result still helps
-    solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), "max_iter": 400})
+    solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), "max_iter": 400}, RELAXED_JACOBIAN_BLOCK_ROWS)
     result = solver.solve(
         initial_guess(relaxed, speed),
         relaxed.parameters(speed),

@@ -14,9 +14,9 @@ from hybridopt.errors import HybridoptError
 from hybridopt.transcription.nlp_builder import NLPBuilder
 
 # What made the prototypes fast: exact Hessian, MUMPS without its (expensive, here useless) scaling and
-# permutation; tight tolerances because verify checks the physics to 1e-6. MUMPS's automatic ordering is kept: on
-# the G1 running NLP the others measured 0.27 s (PORD), 0.29 s (METIS), 0.56 s (AMD), 8.3 s (AMF) and 22 s (QAMD)
-# per iteration against 0.29 s for the automatic choice.
+# permutation (warm starts put them back: see WARM_START_IPOPT); tight tolerances because verify checks the physics
+# to 1e-6. MUMPS's automatic ordering is kept: on the G1 running NLP the others measured 0.27 s (PORD), 0.29 s
+# (METIS), 0.56 s (AMD), 8.3 s (AMF) and 22 s (QAMD) per iteration against 0.29 s for the automatic choice.
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
     "mumps_permuting_scaling": 0,
@@ -43,6 +43,14 @@ WARM_START_IPOPT: dict[str, Any] = {
     "warm_start_slack_bound_push": 1e-9,
     "warm_start_slack_bound_frac": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
+    # MUMPS's scaling back on (IPOPT's defaults) for warm starts only. A neighbour's solution is near a degenerate
+    # point: at the G1's slow end, posture bounds bind together with their mirror images and the KKT matrix is
+    # close to singular there. Unscaled, MUMPS's pivots lose accuracy and IPOPT wanders: 1.2 -> 1.1 m/s, from the
+    # same 1.2 m/s solution and multipliers, hit the 250-iteration cap unscaled and converged in 31 scaled. Cold
+    # starts keep the unscaled factorizations they were tuned with (the G1 3.0 m/s cold start changes its path
+    # with any change of rounding)
+    "mumps_permuting_scaling": 7,
+    "mumps_scaling": 77,
 }
 
 # Starting from a stored solution without its multipliers (solve --start-from): the point is kept as it is (no
@@ -58,6 +66,16 @@ SEED_IPOPT: dict[str, Any] = {
     "bound_mult_init_method": "mu-based",
 }
 START_OPTIONS: dict[str, dict[str, Any]] = {"cold": {}, "warm": WARM_START_IPOPT, "seed": SEED_IPOPT}
+
+# None: one Jacobian of the whole constraint vector. A number: differentiate blocks of about that many rows (whole
+# groups at a node); each block's graph is small, while one Jacobian of the whole graph sweeps all of it for every
+# colour. The default for a problem's NLP (the continuation's): the G1 running NLP builds in 58 s instead of 126 s,
+# and its 3.0 m/s cold start takes 170 iterations instead of 220 (same objective). Blocks round differently;
+# the relaxed stage, whose path was tuned with the whole Jacobian, keeps it (:data:`RELAXED_JACOBIAN_BLOCK_ROWS`)
+JACOBIAN_BLOCK_ROWS: int | None = 100
+# with 100-row blocks the G1 relaxed stage once went to 400 iterations without converging (206 whole); today it
+# converges either way (257 against 223 iterations), and the whole Jacobian stays
+RELAXED_JACOBIAN_BLOCK_ROWS: int | None = None
 
 
 class SolveError(HybridoptError, RuntimeError):
@@ -102,11 +120,16 @@ class NLPSolver:
     options (the warm start's) costs nothing to create.
     """
 
-    def __init__(self, nlp: NLPBuilder, ipopt: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        nlp: NLPBuilder,
+        ipopt: dict[str, Any] | None = None,
+        jacobian_block_rows: int | None = JACOBIAN_BLOCK_ROWS,
+    ):
         self.nlp = nlp
         self.options = {**DEFAULT_IPOPT, **(ipopt or {})}
         start = time.perf_counter()
-        self._derivatives = _derivative_functions(nlp)
+        self._derivatives = _derivative_functions(nlp, jacobian_block_rows)
         self.solver = self._instance(self.options)
         self.build_time_s = time.perf_counter() - start
         self._instances: dict[tuple[str, int | None], ca.Function] = {("cold", None): self.solver}
@@ -186,24 +209,15 @@ class NLPSolver:
         return result
 
 
-# None: one Jacobian of the whole constraint vector. A number: differentiate blocks of about that many rows (whole
-# groups at a node); each block's graph is small, while one Jacobian of the whole graph sweeps all of it for every
-# colour (G1 running: 5.7 s instead of 38 s with 100 rows, and fewer instructions to evaluate). Blocks round
-# differently, and the G1 cold start (its relaxed stage) turned out sensitive to that: scaled, with 100-row blocks,
-# it went back to 400 iterations without converging (206 with the whole Jacobian), so the whole one stays the
-# default.
-JACOBIAN_BLOCK_ROWS: int | None = None
-
-
-def _derivative_functions(nlp: NLPBuilder) -> dict[str, ca.Function]:
+def _derivative_functions(nlp: NLPBuilder, block_rows: int | None) -> dict[str, ca.Function]:
     """The functions IPOPT evaluates, in the signatures casadi's nlpsol expects (upper triangle of the Hessian).
 
-    The constraint Jacobian may be differentiated in row blocks (:data:`JACOBIAN_BLOCK_ROWS`); the Hessian gains
-    nothing from blocks and is taken whole.
+    The constraint Jacobian may be differentiated in row blocks (``block_rows``, see :data:`JACOBIAN_BLOCK_ROWS`);
+    the Hessian gains nothing from blocks and is taken whole.
     """
     problem = nlp.problem()
     x, p, f, g = problem["x"], problem["p"], problem["f"], problem["g"]
-    return _functions(x, p, f, g, constraint_jacobian(nlp, g, x, JACOBIAN_BLOCK_ROWS))
+    return _functions(x, p, f, g, constraint_jacobian(nlp, g, x, block_rows))
 
 
 def constraint_jacobian(nlp: NLPBuilder, g: ca.SX, x: ca.SX, block_rows: int | None) -> ca.SX:
