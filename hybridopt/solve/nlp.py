@@ -69,9 +69,10 @@ START_OPTIONS: dict[str, dict[str, Any]] = {"cold": {}, "warm": WARM_START_IPOPT
 
 # None: one Jacobian of the whole constraint vector. A number: differentiate blocks of about that many rows (whole
 # groups at a node); each block's graph is small, while one Jacobian of the whole graph sweeps all of it for every
-# colour. The default for a problem's NLP (the continuation's): the G1 running NLP builds in 58 s instead of 126 s,
-# and its 3.0 m/s cold start takes 170 iterations instead of 220 (same objective). Blocks round differently;
-# the relaxed stage, whose path was tuned with the whole Jacobian, keeps it (:data:`RELAXED_JACOBIAN_BLOCK_ROWS`)
+# colour. The default for a problem's NLP (the continuation's): the G1 running NLP builds in 42 s instead of 126 s,
+# the standing pose's in 6 s instead of 68, and the 3.0 m/s cold start takes 170 iterations instead of 220 (same
+# objective). Blocks round differently; the relaxed stage, whose path was tuned with the whole Jacobian, keeps it
+# (:data:`RELAXED_JACOBIAN_BLOCK_ROWS`)
 JACOBIAN_BLOCK_ROWS: int | None = 100
 # with 100-row blocks the G1 relaxed stage once went to 400 iterations without converging (206 whole); today it
 # converges either way (257 against 223 iterations), and the whole Jacobian stays
