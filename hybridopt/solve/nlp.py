@@ -43,14 +43,16 @@ WARM_START_IPOPT: dict[str, Any] = {
     "warm_start_slack_bound_push": 1e-9,
     "warm_start_slack_bound_frac": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
-    # MUMPS's scaling back on (IPOPT's defaults) for warm starts only. A neighbour's solution is near a degenerate
-    # point: at the G1's slow end, posture bounds bind together with their mirror images and the KKT matrix is
-    # close to singular there. Unscaled, MUMPS's pivots lose accuracy and IPOPT wanders: 1.2 -> 1.1 m/s, from the
-    # same 1.2 m/s solution and multipliers, hit the 250-iteration cap unscaled and converged in 31 scaled. Cold
-    # starts keep the unscaled factorizations they were tuned with (the G1 3.0 m/s cold start changes its path
-    # with any change of rounding)
-    "mumps_permuting_scaling": 7,
-    "mumps_scaling": 77,
+    # MUMPS's scaling back on for warm starts only. A neighbour's solution is near a degenerate point: at the G1's
+    # slow end, posture bounds bind together with their mirror images and the KKT matrix is close to singular
+    # there. Unscaled, MUMPS's pivots lose accuracy and IPOPT wanders: 1.2 -> 1.1 m/s, from the same 1.2 m/s
+    # solution and multipliers, hit the 250-iteration cap unscaled; it converged in 39 iterations with scaling 8
+    # (row/column iterative) alone, 31 with IPOPT's defaults (permuting scaling 7 + scaling 77), 188 with 77 alone.
+    # The permutation costs: the G1 library's warm gaits took 11.7 s on average with 7 + 77 and 8.1 s with 8 alone,
+    # in nearly the same iterations. Cold starts keep the unscaled factorizations they were tuned with (the G1
+    # 3.0 m/s cold start changes its path with any change of rounding)
+    "mumps_permuting_scaling": 0,
+    "mumps_scaling": 8,
 }
 
 # Starting from a stored solution without its multipliers (solve --start-from): the point is kept as it is (no
