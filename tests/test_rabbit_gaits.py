@@ -200,6 +200,30 @@ def test_relaxed_start_then_full_problem_converges(rabbit):
     assert result.converged and result.max_violation < 1e-8
 
 
+def test_the_relaxed_stage_is_loosely_optimal_but_feasible(rabbit):
+    """The relaxed stage stops at a looser optimality tolerance (it is only a start) but never at a looser
+    feasibility: its motion satisfies every row of the relaxed problem to the problem's own tolerance."""
+    import casadi as ca
+
+    from hybridopt.solve.initial_guess import RELAXED_IPOPT, relaxed_solution
+    from hybridopt.solve.library import build
+    from hybridopt.solve.nlp import DEFAULT_IPOPT
+    from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+    _, config, tr = build(RUN)
+    assert RELAXED_IPOPT["tol"] > config.ipopt.get("tol", DEFAULT_IPOPT["tol"])
+    assert "constr_viol_tol" not in RELAXED_IPOPT
+    stage = relaxed_solution(tr, 1.6, config.ipopt)
+    assert "Solve_Succeeded" in stage.summary
+    relaxed = GaitTranscription(tr.robot, dataclasses.replace(config, period="free"), virtual_constraints=False)
+    problem = relaxed.nlp.problem()
+    g = ca.Function("g", [problem["x"], problem["p"]], [problem["g"]])(stage.x, relaxed.parameters(1.6))
+    bounds = relaxed.nlp.bounds()
+    worst = relaxed.nlp.violations(np.array(g).ravel(), bounds["lbg"], bounds["ubg"])[0]
+    assert worst[0] < 1e-8, worst
+    assert np.all(stage.x >= bounds["lbx"] - 1e-9) and np.all(stage.x <= bounds["ubx"] + 1e-9)
+
+
 def test_homotopy_walks_a_relaxed_start_onto_the_curves(rabbit):
     """θ = 0 with the start's residuals as offsets: the start satisfies every virtual-constraint row; the walk ends
     on the problem itself (θ = 1), converged."""
