@@ -111,3 +111,38 @@ def test_shipped_g1_library_verifies_with_mujoco():
             assert check.ok and check.metrics["mujoco_residual"] < 1e-3, check.failures
             continue
         _assert_running(check, library.gait(check.name), names)
+
+
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="library/g1_run.h5 not built")
+def test_output_bounds_are_not_repeated_where_continuity_or_periodicity_already_bounds_them():
+    """Take-off leaves q and the reference point as they were, and periodicity maps the last node onto node 0:
+    bounding an output on both sides makes two identical rows, exactly dependent where they bind (the G1's slow
+    end). The flight's first node and the half-gait's last node drop them, and on a shipped gait the dropped
+    rows' values are indeed those of the rows kept."""
+    from hybridopt.gaitlib import GaitLibrary
+
+    _, config, tr = build(RUN)
+    names = [o.name for o in config.outputs]
+    bounded = {n for n in names if n in config.output_bounds}
+    labels = {(r.group, r.label) for r in tr.nlp.rows}
+    first, flight = tr.domains[0], tr.domains[-1]
+    end = f"{flight.prefix()}[{flight.domain.nodes - 1}]"
+    images = tr.periodic_bound_images()
+    assert {names[j] for j in images} == bounded  # every G1 posture bound is mirror-symmetric
+    for name in bounded:
+        assert (f"output_bounds[{name}]", f"{first.prefix()}[0]") in labels
+        assert (f"output_bounds[{name}]", f"{flight.prefix()}[0]") not in labels
+        assert (f"output_bounds[{name}]", f"{flight.prefix()}[1]") in labels
+        assert (f"output_bounds[{name}]", end) not in labels
+
+    gait = GaitLibrary.open(SHIPPED).gait("v1_100")
+    nodes = [np.flatnonzero(gait.domain_index == d) for d in range(2)]
+    p_ref = np.zeros(3)
+
+    def y(k: int) -> np.ndarray:
+        return np.array(tr.y_fn(gait.q[k], p_ref)).ravel()
+
+    np.testing.assert_allclose(y(nodes[1][0]), y(nodes[0][-1]), atol=1e-9)  # take-off: continuity
+    start, last = y(nodes[0][0]), y(nodes[1][-1])
+    for j, (i, sign) in images.items():
+        assert start[i] == pytest.approx(sign * last[j], abs=1e-8), (names[j], names[i])

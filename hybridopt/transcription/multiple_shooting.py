@@ -190,6 +190,8 @@ class GaitTranscription:
         stance = cfg.stance_contact
         p_ref_last: ca.SX | None = None
         basis_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        images = self.periodic_bound_images()
+        bounded_at_start = np.isin(np.arange(len(cfg.outputs)), list(images))
         for dv in self.domains:
             d, n = dv.domain, dv.domain.nodes
             fn = node_fns[d.contacts]
@@ -263,9 +265,16 @@ class GaitTranscription:
                 # the hold constraint (a rank-deficient Jacobian), so their curve is pinned to the node-0 value
                 held = np.array([self._output_is_held(o, d) for o in cfg.outputs])
                 ys = [self.y_fn(dv.Q[:, k], p_ref_last) for k in range(n)]
+                entered_continuously = dv.index > 0 and self._continuous_entry(dv.index, p_ref_last)
+                last_domain = dv.index == len(self.domains) - 1
                 for k in range(n):
                     # a held output is constant: bounding it at every node would repeat one active row n times
-                    self._output_bounds(label, k, ys[k], skip=held if k > 0 else None)
+                    skip = held.copy() if k > 0 else np.zeros(len(held), bool)
+                    if k == 0 and entered_continuously:
+                        skip[:] = True
+                    if k == n - 1 and last_domain:
+                        skip |= bounded_at_start
+                    self._output_bounds(label, k, ys[k], skip=skip)
             if self.n_out:
                 self._virtual_constraints(dv, label, ys, held, basis, dbasis, p_ref_last)
             self._lateral_spacing(label, outs, p_ref_last, d)
@@ -365,6 +374,62 @@ class GaitTranscription:
         reset = self.system.transitions[dv.index].reset.kind
         held_throughout = all(contact in d.domain.contacts for d in self.domains)
         return last and not self.system.mirror and reset is not ResetKind.IMPACT and held_throughout
+
+    def _continuous_entry(self, index: int, p_ref: ca.SX) -> bool:
+        """True where domain ``index`` starts where the one before it ended, with the same reference point (an
+        identity reset such as a take-off): its first node's outputs are the previous domain's last ones, whose
+        bounds already hold (at that node, or at a held output's node 0 and constant since). Bounding them again
+        makes two identical rows: at the G1's lift-off node the pelvis roll bound bound on both sides, exactly
+        dependent rows (``hybridopt diagnose``, 1.1 m/s)."""
+        reset = self.system.transitions[index - 1].reset.kind
+        return reset is ResetKind.IDENTITY and self._reference_points[index - 1] is p_ref
+
+    def periodic_bound_images(self) -> dict[int, tuple[int, float]]:
+        """Outputs j whose bound at the half-gait's last node is implied by a bound at node 0: j ↦ (i, sign) with
+        y_i(q₀) = sign · y_j(q_end) and bound_i = sign · bound_j, so only node 0 carries it.
+
+        Periodicity makes q₀ = Mirror(q_end) (shifted along x); an output that does not depend on the reference
+        point (a joint, a frame's roll/pitch/yaw) then takes at node 0 the value ±(its mirror partner at the end),
+        and where the two bounds are each other's image the row at the end repeats the row at node 0. At the G1's
+        slow end the pelvis and foot yaw bounds bound at both ends: exactly dependent rows on which warm starts
+        wandered. Partners and signs are found numerically, from the output map itself."""
+        cfg, robot = self.config, self.robot
+        bounded = [o.name in cfg.output_bounds for o in cfg.outputs]
+        reset = self.system.transitions[-1].reset.kind
+        if not any(bounded) or reset not in (ResetKind.IDENTITY, ResetKind.IMPACT):
+            return {}
+        rng = np.random.default_rng(0)
+        samples = []
+        for _ in range(3):
+            q = robot.neutral()
+            joints = slice(7, robot.nq) if robot.free_flyer else slice(0, robot.nq)
+            q[joints] += rng.uniform(-0.2, 0.2, q[joints].shape)
+            if robot.free_flyer:
+                quat = np.array([*rng.uniform(-0.1, 0.1, 3), 1.0])
+                q[3:7] = quat / np.linalg.norm(quat)
+            q0 = robot.mirror_q(q) if self.system.mirror else q.copy()
+            p_a, p_b = rng.normal(size=3), rng.normal(size=3)
+            y_end = np.array(self.y_fn(q, p_a)).ravel()
+            y_start, y_start_b = np.array(self.y_fn(q0, p_a)).ravel(), np.array(self.y_fn(q0, p_b)).ravel()
+            samples.append((y_end, y_start, y_start_b))
+        images: dict[int, tuple[int, float]] = {}
+        for j, out in enumerate(cfg.outputs):  # the output bounded at the end
+            if not bounded[j]:
+                continue
+            lo_j, hi_j = cfg.output_bounds[out.name]
+            for i, partner in enumerate(cfg.outputs):  # its image at node 0
+                if j in images or not bounded[i]:
+                    continue
+                for sign in (1.0, -1.0):
+                    same = all(
+                        abs(ys[i] - sign * ye[j]) < 1e-9 and abs(ys[i] - yb[i]) < 1e-12 for ye, ys, yb in samples
+                    )
+                    lo_i, hi_i = cfg.output_bounds[partner.name]
+                    image = (lo_i, hi_i) if sign > 0 else (-hi_i, -lo_i)
+                    if same and abs(image[0] - lo_j) < 1e-12 and abs(image[1] - hi_j) < 1e-12:
+                        images[j] = (i, sign)
+                        break
+        return images
 
     def _output_is_held(self, out, domain: Domain) -> bool:
         held_frames = {self.contact_models[c].frame for c in domain.contacts}
