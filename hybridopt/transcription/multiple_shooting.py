@@ -190,8 +190,8 @@ class GaitTranscription:
         stance = cfg.stance_contact
         p_ref_last: ca.SX | None = None
         basis_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        images = self.periodic_bound_images()
-        bounded_at_start = np.isin(np.arange(len(cfg.outputs)), list(images))
+        # outputs whose bound at the half-gait's last node repeats a bound at node 0 (through periodicity)
+        implied_at_end = np.isin(np.arange(len(cfg.outputs)), list(self.periodic_bound_images()))
         for dv in self.domains:
             d, n = dv.domain, dv.domain.nodes
             fn = node_fns[d.contacts]
@@ -273,7 +273,7 @@ class GaitTranscription:
                     if k == 0 and entered_continuously:
                         skip[:] = True
                     if k == n - 1 and last_domain:
-                        skip |= bounded_at_start
+                        skip |= implied_at_end
                     self._output_bounds(label, k, ys[k], skip=skip)
             if self.n_out:
                 self._virtual_constraints(dv, label, ys, held, basis, dbasis, p_ref_last)
@@ -379,8 +379,8 @@ class GaitTranscription:
         """True where domain ``index`` starts where the one before it ended, with the same reference point (an
         identity reset such as a take-off): its first node's outputs are the previous domain's last ones, whose
         bounds already hold (at that node, or at a held output's node 0 and constant since). Bounding them again
-        makes two identical rows: at the G1's lift-off node the pelvis roll bound bound on both sides, exactly
-        dependent rows (``hybridopt diagnose``, 1.1 m/s)."""
+        makes two identical rows: at the G1's lift-off node the pelvis roll bound was active on both sides, a pair
+        of exactly dependent rows (``hybridopt diagnose``, 1.1 m/s)."""
         reset = self.system.transitions[index - 1].reset.kind
         return reset is ResetKind.IDENTITY and self._reference_points[index - 1] is p_ref
 
@@ -391,8 +391,8 @@ class GaitTranscription:
         Periodicity makes q₀ = Mirror(q_end) (shifted along x); an output that does not depend on the reference
         point (a joint, a frame's roll/pitch/yaw) then takes at node 0 the value ±(its mirror partner at the end),
         and where the two bounds are each other's image the row at the end repeats the row at node 0. At the G1's
-        slow end the pelvis and foot yaw bounds bound at both ends: exactly dependent rows on which warm starts
-        wandered. Partners and signs are found numerically, from the output map itself."""
+        slow end the pelvis and foot yaw bounds were active at both ends: exactly dependent rows on which warm
+        starts wandered. Partners and signs are found numerically, from the output map itself."""
         cfg, robot = self.config, self.robot
         bounded = [o.name in cfg.output_bounds for o in cfg.outputs]
         reset = self.system.transitions[-1].reset.kind
@@ -421,12 +421,14 @@ class GaitTranscription:
                 if j in images or not bounded[i]:
                     continue
                 for sign in (1.0, -1.0):
-                    same = all(
+                    # y_i(q0) = sign * y_j(q_end) on every sample, and y_i free of the reference point
+                    if not all(
                         abs(ys[i] - sign * ye[j]) < 1e-9 and abs(ys[i] - yb[i]) < 1e-12 for ye, ys, yb in samples
-                    )
+                    ):
+                        continue
                     lo_i, hi_i = cfg.output_bounds[partner.name]
                     image = (lo_i, hi_i) if sign > 0 else (-hi_i, -lo_i)
-                    if same and abs(image[0] - lo_j) < 1e-12 and abs(image[1] - hi_j) < 1e-12:
+                    if abs(image[0] - lo_j) < 1e-12 and abs(image[1] - hi_j) < 1e-12:
                         images[j] = (i, sign)
                         break
         return images
