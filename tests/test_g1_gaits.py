@@ -3,6 +3,7 @@ engines that did not produce them (MuJoCo's inverse dynamics, Pinocchio)."""
 
 from __future__ import annotations
 
+import functools
 import io
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 from hybridopt.gaitlib import write_library
+from hybridopt.model.robot import load_robot
 from hybridopt.solve.continuation import solve_library
 from hybridopt.solve.library import build, library_header
 from hybridopt.verify import check_gait, verify_library
@@ -41,6 +43,26 @@ def _assert_running(check, gait, output_names) -> None:
     for name, limit in POSTURE_LIMITS.items():
         # the problem writes the limits to four decimals (±20° as ±0.3491 rad): within 5e-5 rad of them
         assert np.abs(gait.outputs[:, output_names.index(name)]).max() <= limit + 5e-5, name
+    _assert_smooth(gait)
+
+
+@functools.cache
+def _arm_velocity_limits() -> tuple[np.ndarray, np.ndarray]:
+    """(joint indices, speed limits in rad/s) of the arm joints, in the library's joint order."""
+    robot = load_robot(ROOT / "robots" / "g1" / "robot.yaml")
+    arm = np.array([i for i, j in enumerate(robot.joint_names) if any(k in j for k in ("shoulder", "elbow", "wrist"))])
+    return arm, robot.velocity_limit[arm]
+
+
+def _assert_smooth(gait) -> None:
+    """Arms that swing rather than flail: without a price on joint acceleration the light wrists were free to whip
+    (at 3.0 m/s 2361 rad/s², the wrist roll at 99% of its speed limit), which no runner does and which an RL policy
+    started from these states would have to unlearn. (The legs run near their speed limits at the fast end: the
+    G1's knees are rated 20 rad/s.)"""
+    arm, limit = _arm_velocity_limits()
+    speed_share = np.abs(np.asarray(gait.v)[:, 6 + arm]) / limit
+    assert speed_share.max() <= 0.7, (gait.name, float(speed_share.max()))
+    assert np.abs(np.asarray(gait.a)[:, 6:]).max() <= 800.0, gait.name  # rad/s², every joint
 
 
 @pytest.mark.slow

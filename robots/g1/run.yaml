@@ -99,7 +99,11 @@ joint_bounds:
   left_knee_joint: [0.2, 2.8]
   right_knee_joint: [0.2, 2.8]
 lateral_spacing: {contact: right_foot, min: 0.12, side: left}
-costs: {torque: 1.0, posture: 10.0, joint_velocity: 0.1}   # posture and rates regularize the wrists and other near-free joints
+# posture and rates regularize the wrists and other near-free joints; the price on joint accelerations (rad/s²)
+# keeps the light arms from whipping: without it the 3.0 m/s gait's wrists reached 2361 rad/s² and 99% of their
+# speed limit (torques are priced in N m, so the 5 N m wrists' effort cost next to nothing); with it the arms stay
+# below 500 rad/s² and 51% of their limits, the legs below 450 rad/s² (they reached 763)
+costs: {torque: 1.0, posture: 10.0, joint_velocity: 0.1, joint_acceleration: 1.0e-3}
 speeds: [3.0, 2.9, 2.8, 2.7, 2.6, 2.5, 2.4, 2.3, 2.2, 2.1, 2.0, 1.9, 1.8, 1.7, 1.6, 1.5, 1.4, 1.3, 1.2, 1.1]
 guess:
   pose: {left_hip_pitch_joint: -0.6, left_knee_joint: 0.6, left_ankle_pitch_joint: -0.2,
