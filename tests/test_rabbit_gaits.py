@@ -421,11 +421,13 @@ def test_a_failed_warm_start_is_bridged_through_halfway_speeds(tmp_path: Path, m
     solved_at: dict[bytes, float] = {}  # each solution's speed, to know where a warm start comes from
     real_solve = NLPSolver.solve
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None, raise_on_failure=True, bounds=None, max_iter=None):
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, raise_on_failure=True, bounds=None, max_iter=None, **start):
         speed = float(np.asarray(p).ravel()[0])
-        start = solved_at.get(np.asarray(x0).tobytes())
-        result = real_solve(self, x0, p, lam_x0, lam_g0, raise_on_failure=False, bounds=bounds, max_iter=max_iter)
-        if start is not None and abs(speed - start) > 0.1 + 1e-9:
+        start_speed = solved_at.get(np.asarray(x0).tobytes())
+        result = real_solve(
+            self, x0, p, lam_x0, lam_g0, raise_on_failure=False, bounds=bounds, max_iter=max_iter, **start
+        )
+        if start_speed is not None and abs(speed - start_speed) > 0.1 + 1e-9:
             result.status = "Maximum_Iterations_Exceeded"  # too long a step, by this test's rule
         elif result.converged:
             solved_at[result.x.tobytes()] = speed
@@ -460,8 +462,10 @@ def test_every_solve_from_a_neighbour_is_capped(tmp_path: Path, monkeypatch):
     from_solution: list[int | None] = []
     real_solve = NLPSolver.solve
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None, raise_on_failure=True, bounds=None, max_iter=None):
-        result = real_solve(self, x0, p, lam_x0, lam_g0, raise_on_failure=False, bounds=bounds, max_iter=max_iter)
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, raise_on_failure=True, bounds=None, max_iter=None, **start):
+        result = real_solve(
+            self, x0, p, lam_x0, lam_g0, raise_on_failure=False, bounds=bounds, max_iter=max_iter, **start
+        )
         if np.asarray(x0).tobytes() in solutions:
             from_solution.append(max_iter)
             result.status = "Maximum_Iterations_Exceeded"  # no neighbour helps, by this test's rule

@@ -293,7 +293,8 @@ class _Stepper:
         x0 = self.guess(self.tr, speed, self.period, out)
         if self.tr.config.cold_start == "homotopy":
             return homotopy_solve(self.solver, self.tr, x0, speed, out, bounds)
-        return self.solver.solve(x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds)
+        fitted = self.tr.config.cold_start == "relaxed"  # x0: the relaxed stage's solution, curves fitted to it
+        return self.solver.solve(x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds, fitted=fitted)
 
     def warm(
         self, start: SolveResult, speed: float, bounds: dict[str, np.ndarray], multipliers: bool = True

@@ -67,7 +67,18 @@ SEED_IPOPT: dict[str, Any] = {
     "slack_bound_frac": 1e-9,
     "bound_mult_init_method": "mu-based",
 }
-START_OPTIONS: dict[str, dict[str, Any]] = {"cold": {}, "warm": WARM_START_IPOPT, "seed": SEED_IPOPT}
+# Starting from a relaxed solution with curves fitted to it (``cold_start: relaxed``): the point is feasible except
+# for the virtual constraints and sits on the bounds the relaxed optimum binds; IPOPT's default push (1e-2 of each
+# bound's range) moves it off them before the first step. A smaller push keeps it there: the G1 3.0 m/s full problem,
+# from the same relaxed start, took 253 iterations at the default, 202 at 1e-3, 124 at 1e-4 and 167 at 1e-6, each to
+# the same optimum (809.037); without any push and with the seed's small barrier parameter it did not converge in 400
+FITTED_START_IPOPT: dict[str, Any] = {"bound_push": 1e-4, "bound_frac": 1e-4}
+START_OPTIONS: dict[str, dict[str, Any]] = {
+    "cold": {},
+    "warm": WARM_START_IPOPT,
+    "seed": SEED_IPOPT,
+    "fitted": FITTED_START_IPOPT,
+}
 
 # None: one Jacobian of the whole constraint vector. A number: differentiate blocks of about that many rows (whole
 # groups at a node); each block's graph is small, while one Jacobian of the whole graph sweeps all of it for every
@@ -171,13 +182,15 @@ class NLPSolver:
         bounds: dict[str, np.ndarray] | None = None,
         max_iter: int | None = None,
         seed: bool = False,
+        fitted: bool = False,
     ) -> SolveResult:
         """With multipliers, IPOPT starts warm (:data:`WARM_START_IPOPT` on top of this solver's options); with
-        ``seed``, ``x0`` is a solution of a nearby problem without its multipliers (:data:`SEED_IPOPT`).
+        ``seed``, ``x0`` is a solution of a nearby problem without its multipliers (:data:`SEED_IPOPT`); with
+        ``fitted``, a relaxed solution with curves fitted to it (:data:`FITTED_START_IPOPT`).
         ``bounds`` replaces the NLP's own (lbx, ubx, lbg, ubg) for this solve; ``max_iter`` this solver's limit."""
         bounds = self.bounds if bounds is None else bounds
         args: dict[str, Any] = {"x0": x0, "p": p, **bounds}
-        kind = "seed" if seed else "cold"
+        kind = "seed" if seed else "fitted" if fitted else "cold"
         if lam_x0 is not None and lam_g0 is not None:
             args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
             kind = "warm"
