@@ -191,7 +191,7 @@ def solve_library(
             def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
                 return plain_guess(tr, speed)
 
-        stepper = _Stepper(tr, solver, guess, period, tr.config.warm_start == "multipliers")
+        stepper = _Stepper(tr, solver, guess, period, tr.config.warm_start == "multipliers", relaxed)
         table = _Table(log)
         first = stepper.first(speeds[0], start, log) if speeds else None
     finally:
@@ -250,6 +250,7 @@ class _Stepper:
     guess: Callable[[GaitTranscription, float, float | None, TextIO], np.ndarray]
     period: float | None
     multipliers: bool
+    fitted_start: bool = False  # the guess is the relaxed stage's solution with curves fitted to it
 
     def first(self, speed: float, start: tuple[np.ndarray, str] | None, log: TextIO | None) -> GaitStep:
         """The first speed, its progress lines written to ``log`` as they come (it runs in this process)."""
@@ -293,8 +294,9 @@ class _Stepper:
         x0 = self.guess(self.tr, speed, self.period, out)
         if self.tr.config.cold_start == "homotopy":
             return homotopy_solve(self.solver, self.tr, x0, speed, out, bounds)
-        fitted = self.tr.config.cold_start == "relaxed"  # x0: the relaxed stage's solution, curves fitted to it
-        return self.solver.solve(x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds, fitted=fitted)
+        return self.solver.solve(
+            x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds, fitted=self.fitted_start
+        )
 
     def warm(
         self, start: SolveResult, speed: float, bounds: dict[str, np.ndarray], multipliers: bool = True
