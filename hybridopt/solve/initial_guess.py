@@ -190,8 +190,20 @@ def _inverse_dynamics(tr: GaitTranscription, dv, Q, V, A):
 # The relaxed stage is only a start, so it is solved to optimality 1e-3 (feasibility stays at the problem's own
 # tolerance): a motion within that of optimal is as good a start. On the G1 at 3.0 m/s the stage took 219 iterations
 # instead of 223 (it spends its last ones refining an optimum nobody keeps), and the full problem from it 140
-# instead of 170, to the same objective (635.751)
-RELAXED_IPOPT: dict = {"max_iter": 400, "tol": 1e-3, "acceptable_tol": 1e-3, "compl_inf_tol": 1e-3, "dual_inf_tol": 1e6}
+# instead of 170, to the same objective (635.751). It starts at a barrier parameter of 1e-2 (IPOPT's 1e-1 spends
+# its first hundred iterations on the central path far from any bound that binds). G1 3.0 m/s, relaxed stage +
+# full problem, every one to the same optimum (809.037): mu_init 1e-1 230 + 124 iterations, 3e-2 241 + 111,
+# 2e-2 206 + 96, 1e-2 118 + 93, 3e-3 67 + 152, 1e-3 60 + 142 (the full problem from that start: 142 at bound
+# pushes 1e-3 to 1e-5 too); the adaptive strategy ("mu_strategy": "adaptive", at IPOPT's mu_init) 184 + 98, with
+# the probing oracle 400 without converging
+RELAXED_IPOPT: dict = {
+    "max_iter": 400,
+    "tol": 1e-3,
+    "acceptable_tol": 1e-3,
+    "compl_inf_tol": 1e-3,
+    "dual_inf_tol": 1e6,
+    "mu_init": 1e-2,
+}
 
 
 @dataclasses.dataclass
