@@ -9,9 +9,9 @@ The G1 running library (20 gaits, 3.0 → 1.1 m/s, 27 outputs) is solved once (m
 speed (the relaxed problem's build and solve, then the full problem), the warm-started gaits, and the whole library
 with its build, against the issue's targets on a 2-core machine; with ``--g1-start-from`` also the re-solve that
 starts from a stored library instead of the cold start. The relaxed stage runs beside the NLP build (and with
-``continuation: interleaved`` the warm starts as two chains on two cores), so per-gait seconds, each measured while
-the other core may be busy too, can add up to more than the wall times printed beside them: the warm target is read
-as 5 s per gait of wall time.
+``continuation: interleaved`` or ``split`` the warm starts as two chains on two cores), so per-gait seconds, each
+measured while the other core may be busy too, can add up to more than the wall times printed beside them: the warm
+target is read as 5 s per gait of wall time.
 
     python benchmarks/solve.py [--problem robots/rabbit/walk.yaml] [--repeat 3] [--g1 | --no-g1] [--ipopt k=v ...]
                                [--g1-start-from library/g1_run.h5]

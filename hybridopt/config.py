@@ -86,7 +86,7 @@ class ProblemConfig:
     integrator: str = "trapezoidal"
     warm_start: str = "primal"  # or "multipliers": continuation passes the neighbour's multipliers, IPOPT warm
     cold_start: str = "direct"  # or "relaxed" / "homotopy": see COLD_STARTS
-    continuation: str = "sequential"  # or "interleaved": see CONTINUATIONS
+    continuation: str = "sequential"  # or "interleaved", "split": see CONTINUATIONS
     ground_margin: float = 0.0  # m: free contacts' least height at the nodes between leaving and reaching the ground
     period: str | float = "free"  # the half-gait duration over the library: see PERIODS
     variable_scaling: str = "none"  # or "physical": see VARIABLE_SCALINGS
@@ -156,8 +156,10 @@ def _output(sec: Section, index: int) -> OutputSpec:
 INTEGRATORS = ("trapezoidal", "semi_implicit_euler")
 # How the speeds after the first are reached. sequential: each from the one before it. interleaved: on two cores,
 # every other speed in a worker process, so each of the two chains steps twice as far; faster where the family is
-# smooth, riskier where it bends (G1 running, 1.1 m/s: 309 iterations from 1.3 m/s against 43 from 1.2 m/s)
-CONTINUATIONS = ("sequential", "interleaved")
+# smooth, riskier where it bends (G1 running, 1.1 m/s: 309 iterations from 1.3 m/s against 43 from 1.2 m/s).
+# split: on two cores, the faster half of the speeds here and the slower half in a worker, which reaches its first
+# speed in one long warm step from the first gait; every other step is the library's own
+CONTINUATIONS = ("sequential", "interleaved", "split")
 
 
 def _choice(root: Section, key: str, choices: tuple[str, ...]) -> str:

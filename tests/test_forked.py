@@ -158,6 +158,30 @@ def test_two_interleaved_chains_give_the_one_chain_library(monkeypatch):
         assert a.step_length == pytest.approx(c.step_length, abs=1e-6)
 
 
+def test_split_chains_give_the_one_chain_library(monkeypatch):
+    """The slower half in a worker, reached in one long step from the first gait: bit for bit what the same two
+    chains give in one process, the gaits of one chain to the solver's tolerance, the table in speed order."""
+    parallel, log = _walk_library(monkeypatch, 0.0, continuation_kind="split")
+    inline, _ = _walk_library(monkeypatch, 0.0, fork=False, continuation_kind="split")
+    single, _ = _walk_library(monkeypatch, 0.0, continuation_kind="sequential")
+    names = [continuation.gait_name(s) for s in WALK_SPEEDS]
+    assert list(parallel.gaits) == list(inline.gaits) == list(single.gaits) == names
+    rows = [line.split()[0] for line in log.splitlines() if line.strip()[:1].isdigit() and "Solve" in line]
+    assert rows == [f"{s:.3f}" for s in WALK_SPEEDS]
+    assert parallel.iterations == inline.iterations
+    # this process walks the first four speeds as the one chain does, bit for bit; the worker reaches the fifth in
+    # one long step from the first gait
+    assert parallel.iterations[:4] == single.iterations[:4]
+    np.testing.assert_array_equal(parallel.gaits[names[3]].q, single.gaits[names[3]].q)
+    assert not np.array_equal(parallel.gaits[names[4]].q, single.gaits[names[4]].q)
+    for name in names:
+        a, b, c = parallel.gaits[name], inline.gaits[name], single.gaits[name]
+        for attribute in ("q", "v", "tau", "bezier", "domain_durations"):
+            np.testing.assert_array_equal(getattr(a, attribute), getattr(b, attribute), err_msg=name)
+        np.testing.assert_allclose(a.q, c.q, atol=1e-5, err_msg=name)
+        assert a.step_length == pytest.approx(c.step_length, abs=1e-6)
+
+
 def test_one_core_runs_everything_in_this_process(monkeypatch):
     monkeypatch.setattr(continuation, "ForkedTask", lambda *a, **k: pytest.fail("forked on one core"))
     monkeypatch.setattr(continuation, "usable_cores", lambda: 1)
@@ -204,29 +228,45 @@ class _FakeStepper:
 
 
 @pytest.mark.parametrize(
-    ("fail", "slow", "named"),
+    ("kind", "fail", "slow", "named"),
     [
-        ({3}, {2}, 3),  # the worker fails after its first step, while this process is still busy
-        ({2}, {1}, 2),  # this process fails while the worker's earlier speed is still being solved
-        ({1, 2}, {1}, 1),  # both fail: the earlier speed is named, though this process saw its own failure first
-        ({4}, {1, 3}, 4),
-        (set(), {2}, None),
+        # interleaved: the worker holds 1, 3, 5; this process 2, 4, 6
+        ("interleaved", {3}, {2}, 3),  # the worker fails after its first step, while this process is still busy
+        ("interleaved", {2}, {1}, 2),  # this process fails while the worker's earlier speed is still being solved
+        ("interleaved", {1, 2}, {1}, 1),  # both fail: the earlier speed is named, though this process saw its own first
+        ("interleaved", {4}, {1, 3}, 4),
+        ("interleaved", set(), {2}, None),
+        # split: this process holds 1, 2, 3; the worker 4, 5, 6
+        ("split", {5}, {1}, 5),  # the worker fails early: this process still walks all of its (earlier) speeds
+        ("split", {2}, {4}, 2),  # this process fails while the worker is busy with later speeds
+        ("split", {2, 4}, {1}, 2),  # both fail: the earlier speed is named, though the worker failed first
+        ("split", set(), {3, 5}, None),
     ],
 )
-def test_two_chains_report_the_first_failure_in_speed_order(monkeypatch, fail, slow, named):
+def test_two_chains_report_the_first_failure_in_speed_order(monkeypatch, kind, fail, slow, named):
     log = io.StringIO()
     table = continuation._Table(log)
     first = continuation.GaitStep(0, 0.0, _FakeResult(True), "gait", ["row 0"])
     table.add(first)
-    rest = [(i, float(i)) for i in range(1, 7)]
+    here, there = continuation._chains(kind, [(i, float(i)) for i in range(1, 7)])
     if named is None:
-        continuation._two_chains(_FakeStepper(fail, slow), first, rest, table)
+        continuation._two_chains(_FakeStepper(fail, slow), first, here, there, table)
         assert [s.index for s in table.steps()] == list(range(7))
     else:
         with pytest.raises(SolveError, match=rf"gait at speed {float(named)} m/s did not converge"):
-            continuation._two_chains(_FakeStepper(fail, slow), first, rest, table)
+            continuation._two_chains(_FakeStepper(fail, slow), first, here, there, table)
     rows = log.getvalue().split()
     printed = [int(r) for r in rows if r.isdigit()]
     assert printed == list(range(len(printed)))  # in speed order, no gaps
     # every row up to the failing one (itself included) is shown; without a failure, all of them
     assert len(printed) == 7 if named is None else len(printed) > named
+
+
+def test_split_chains_hold_contiguous_halves_the_slower_and_shorter_in_the_worker():
+    rest = [(i, 3.0 - 0.1 * i) for i in range(1, 20)]
+    here, there = continuation._chains("split", rest)
+    assert here == rest[:10] and there == rest[10:]
+    here, there = continuation._chains("split", rest[:4])
+    assert here == rest[:2] and there == rest[2:4]
+    here, there = continuation._chains("interleaved", rest[:5])
+    assert [i for i, _ in here] == [2, 4] and [i for i, _ in there] == [1, 3, 5]

@@ -55,7 +55,7 @@ CASES = {
     "bad continuation": (
         lambda d: d.update(continuation="parallel"),
         "continuation",
-        "expected one of sequential, interleaved",
+        "expected one of sequential, interleaved, split",
     ),
     "negative ground margin": (lambda d: d.update(ground_margin=-0.01), "ground_margin", "expected >= 0"),
     "unknown period": (lambda d: d.update(period="fixed"), "period", "expected one of free, constant"),

@@ -8,14 +8,15 @@ constant`` every gait after the first keeps the first one's half-gait duration (
 length alone, as the paper builds its library); with a number, every gait has that duration. A warm start that
 fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start. On more than
 one core, a relaxed cold start runs its first stage in a worker process during the NLP build
-(:data:`PARALLEL_COLD_START`), and with ``continuation: interleaved`` the gaits after it run as two interleaved
-chains, every other speed in a worker (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`).
+(:data:`PARALLEL_COLD_START`), and with ``continuation: interleaved`` or ``split`` the gaits after it run as two
+chains, one of them in a worker (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import sys
 import time
 from collections.abc import Callable
@@ -83,8 +84,8 @@ WARM_MAX_ITER = 250
 # relaxed stage), so on two cores the build drops out of the library's wall time; the worker computes what the
 # parent would have, bit for bit. False: the relaxed stage runs in the parent, after the build.
 PARALLEL_COLD_START = True
-# After the first gait, an interleaved continuation whose solves take seconds runs as two chains, every other speed
-# in a forked worker (each chain steps twice as far, the two use two cores); cheaper solves are not worth a process
+# After the first gait, an interleaved or split continuation whose solves take seconds runs as two chains on two
+# cores, one in a forked worker (:func:`_chains`); cheaper solves are not worth a process
 PARALLEL_CHAINS_MIN_SOLVE_S = 1.0
 
 
@@ -148,7 +149,7 @@ def solve_library(
     ``log`` receives the progress table: "stdout" (the default, looked up at call time), a stream, or None.
     ``start`` (a decision vector and where it came from, see :mod:`hybridopt.solve.seed`) replaces the cold start
     of the first speed; if IPOPT does not converge from it, the cold start follows. After the first speed an
-    ``interleaved`` continuation runs as two chains on two cores (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`)."""
+    ``interleaved`` or ``split`` continuation runs as two chains on two cores (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`)."""
     log = sys.stdout if log == "stdout" else log
     began = time.perf_counter()
     # the half-gait duration every solve is held to (None: free); a "constant" period is the first gait's
@@ -205,9 +206,9 @@ def solve_library(
             stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
         rest = list(enumerate(speeds))[1:]
         chains_began = time.perf_counter()
-        interleaved = tr.config.continuation == "interleaved"
-        if interleaved and first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and len(rest) >= 2 and _parallel():
-            _two_chains(stepper, first, rest, table)
+        two = tr.config.continuation != "sequential" and first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S
+        if two and len(rest) >= 2 and _parallel():
+            _two_chains(stepper, first, *_chains(tr.config.continuation, rest), table)
         else:
             stepper.chain(first, rest, table.add)
         table.raise_first_failure()
@@ -402,13 +403,34 @@ class _StopChainError(Exception):
     """A speed failed in one of the two chains: this process's chain stops."""
 
 
-def _two_chains(stepper: _Stepper, first: GaitStep, rest: list[tuple[int, float]], table: _Table) -> None:
-    """Every other speed in a forked worker, the others here: each chain takes steps twice as long as the
-    library's, and the two run on two cores. The worker posts only each step's progress lines as it goes and
-    returns its steps (solutions, gaits) at the end. On the G1 running library the two chains land on the
-    family of one chain: the same branch change near 1.7 m/s, objectives equal to the printed digits except at
-    1.6 m/s (279.66 against 279.62). A failure is reported for the first failed speed in speed order, whichever
-    chain it was in and whenever it was seen."""
+def _chains(kind: str, rest: list[tuple[int, float]]) -> tuple[list[tuple[int, float]], list[tuple[int, float]]]:
+    """The speeds after the first as (this process's chain, the worker's), each to be walked from the first gait.
+
+    interleaved: every other speed in the worker; each chain steps twice as far as the library. split: two
+    contiguous halves, the slower (the shorter, when the count is odd: its first step is a long one) in the
+    worker, which reaches its first speed in one warm step from the first gait and walks on at the library's
+    steps. On the G1 running family that long step costs a few ordinary ones: 3.0 -> 2.0 m/s took 63
+    iterations, 3.0 -> 1.5 m/s 75, each to the optimum the one-step chain reached (objectives 455.0306 against
+    455.0305 and 314.6757 against 314.6757)."""
+    if kind == "interleaved":
+        return rest[1::2], rest[0::2]
+    half = (len(rest) + 1) // 2
+    return rest[:half], rest[half:]
+
+
+def _two_chains(
+    stepper: _Stepper,
+    first: GaitStep,
+    here: list[tuple[int, float]],
+    there: list[tuple[int, float]],
+    table: _Table,
+) -> None:
+    """The steps ``here`` in this process, ``there`` in a forked worker, each chain from the first gait; the two
+    run on two cores. The worker posts only each step's progress lines as it goes and returns its steps
+    (solutions, gaits) at the end. On the G1 running library two interleaved chains land on the family of one
+    chain: the same branch change near 1.7 m/s, objectives equal to the printed digits except at 1.6 m/s
+    (279.66 against 279.62). A failure is reported for the first failed speed in speed order, whichever chain it
+    was in and whenever it was seen."""
 
     def worker_chain(post: Post) -> list[GaitStep]:
         steps: list[GaitStep] = []
@@ -417,23 +439,24 @@ def _two_chains(stepper: _Stepper, first: GaitStep, rest: list[tuple[int, float]
             steps.append(step)
             post((step.index, step.lines, step.gait is None))
 
-        stepper.chain(first, rest[0::2], keep)
+        stepper.chain(first, there, keep)
         return steps
 
     worker = ForkedTask(worker_chain, "continuation chain")
-    worker_indices = {i for i, _ in rest[0::2]}
+    worker_indices = {i for i, _ in there}
+    following = {index: later for (index, _), (later, _) in itertools.pairwise(here)}  # this chain's next speed
 
     def add(step: GaitStep) -> None:
         table.add(step)
         for message in worker.poll():
             table.progress(*message)
         failed = table.first_failure()
-        if failed is not None and failed < step.index + 2:  # none of this chain's later speeds comes before it
-            raise _StopChainError
+        if failed is not None and failed < following.get(step.index, -1):  # none of this chain's later speeds
+            raise _StopChainError  # comes before it
 
     try:
         with contextlib.suppress(_StopChainError):
-            stepper.chain(first, rest[1::2], add)
+            stepper.chain(first, here, add)
         # wait for the worker: to its end, or until no speed before the first failure can still fail
         while not worker.finished:
             failed = table.first_failure()

@@ -70,8 +70,10 @@ variable_scaling: physical
 # not finish in 300 (at 1e-6: 100)
 solver:
   ipopt: {nlp_scaling_max_gradient: 10, tol: 1.0e-6}
-# each gait from the one before it; "interleaved" (two chains, steps of 0.2 m/s) took 309 iterations at 1.1 m/s
-continuation: sequential
+# two chains on two cores: 2.9 -> 2.0 m/s here, 1.9 -> 1.1 in a worker that reaches 1.9 in one warm step from
+# 3.0 (3.0 -> 2.0 took 63 iterations, 3.0 -> 1.5 75, each to the one chain's optimum), every other step 0.1 m/s;
+# "interleaved" (steps of 0.2 m/s) took 309 iterations at 1.1 m/s
+continuation: split
 friction: pyramid
 clearance: {contact: right_foot, min_height: 0.06}
 # keep it looking like running: an upright pelvis, feet that do not cross
