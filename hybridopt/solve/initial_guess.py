@@ -195,7 +195,8 @@ def _inverse_dynamics(tr: GaitTranscription, dv, Q, V, A):
 # full problem, every one to the same optimum (809.037): mu_init 1e-1 230 + 124 iterations, 3e-2 241 + 111,
 # 2e-2 206 + 96, 1e-2 118 + 93, 3e-3 67 + 152, 1e-3 60 + 142 (the full problem from that start: 142 at bound
 # pushes 1e-3 to 1e-5 too); the adaptive strategy ("mu_strategy": "adaptive", at IPOPT's mu_init) 184 + 98, with
-# the probing oracle 400 without converging
+# the probing oracle 400 without converging. Cutting the stage short is no shortcut: stopped after 60 of its 118
+# iterations (still 12 off feasibility) the full problem took 93 iterations, after 30 it took 195
 RELAXED_IPOPT: dict = {
     "max_iter": 400,
     "tol": 1e-3,
