@@ -154,11 +154,12 @@ def _output(sec: Section, index: int) -> OutputSpec:
 
 
 INTEGRATORS = ("trapezoidal", "semi_implicit_euler")
-# How the speeds after the first are reached. sequential: each from the one before it. interleaved: on two cores,
-# every other speed in a worker process, so each of the two chains steps twice as far; faster where the family is
+# How the speeds after the first are reached. sequential: each from the one before it. interleaved: every other
+# speed in a second chain, so each of the two chains steps twice as far; faster where the family is
 # smooth, riskier where it bends (G1 running, 1.1 m/s: 309 iterations from 1.3 m/s against 43 from 1.2 m/s).
-# split: on two cores, the faster half of the speeds here and the slower half in a worker, which reaches its first
-# speed in one long warm step from the first gait; every other step is the library's own
+# split: the faster half of the speeds in one chain, the slower half in another, which reaches its first speed in
+# one long warm step from the first gait; every other step is the library's own. Either way the second chain runs in
+# a worker on two cores, else after the first: the same gaits
 CONTINUATIONS = ("sequential", "interleaved", "split")
 
 

@@ -138,22 +138,25 @@ def _walk_library(
 
 
 def test_two_interleaved_chains_give_the_one_chain_library(monkeypatch):
-    """Every other speed in a worker: bit for bit what the same two chains give in one process, the gaits of one
-    chain to the solver's tolerance, and the progress table in speed order."""
+    """Every other speed in a worker: bit for bit what the same two chains give in one process (forking
+    unavailable, or solves too cheap for a process), the gaits of one chain to the solver's tolerance, and the
+    progress table in speed order."""
     parallel, log = _walk_library(monkeypatch, 0.0)
     inline, _ = _walk_library(monkeypatch, 0.0, fork=False)
-    single, _ = _walk_library(monkeypatch, float("inf"))
+    cheap, cheap_log = _walk_library(monkeypatch, float("inf"))
     sequential, _ = _walk_library(monkeypatch, 0.0, continuation_kind="sequential")  # the default: one chain
     names = [continuation.gait_name(s) for s in WALK_SPEEDS]
-    assert list(parallel.gaits) == list(inline.gaits) == list(single.gaits) == names
-    rows = [line.split()[0] for line in log.splitlines() if line.strip()[:1].isdigit() and "Solve" in line]
-    assert rows == [f"{s:.3f}" for s in WALK_SPEEDS]
-    assert parallel.iterations == inline.iterations and len(parallel.solve_times_s) == len(WALK_SPEEDS)
-    assert sequential.iterations == single.iterations and parallel.iterations != single.iterations
+    assert list(parallel.gaits) == list(inline.gaits) == list(cheap.gaits) == list(sequential.gaits) == names
+    for text in (log, cheap_log):
+        rows = [line.split()[0] for line in text.splitlines() if line.strip()[:1].isdigit() and "Solve" in line]
+        assert rows == [f"{s:.3f}" for s in WALK_SPEEDS]
+    assert parallel.iterations == inline.iterations == cheap.iterations != sequential.iterations
+    assert len(parallel.solve_times_s) == len(WALK_SPEEDS)
     for name in names:
-        a, b, c = parallel.gaits[name], inline.gaits[name], single.gaits[name]
-        for attribute in ("q", "v", "tau", "bezier", "domain_durations"):
-            np.testing.assert_array_equal(getattr(a, attribute), getattr(b, attribute), err_msg=name)
+        a, c = parallel.gaits[name], sequential.gaits[name]
+        for other in (inline.gaits[name], cheap.gaits[name]):
+            for attribute in ("q", "v", "tau", "bezier", "domain_durations"):
+                np.testing.assert_array_equal(getattr(a, attribute), getattr(other, attribute), err_msg=name)
         np.testing.assert_allclose(a.q, c.q, atol=1e-5, err_msg=name)
         assert a.step_length == pytest.approx(c.step_length, abs=1e-6)
 
@@ -163,12 +166,15 @@ def test_split_chains_give_the_one_chain_library(monkeypatch):
     chains give in one process, the gaits of one chain to the solver's tolerance, the table in speed order."""
     parallel, log = _walk_library(monkeypatch, 0.0, continuation_kind="split")
     inline, _ = _walk_library(monkeypatch, 0.0, fork=False, continuation_kind="split")
+    cheap, _ = _walk_library(monkeypatch, float("inf"), continuation_kind="split")  # both chains in this process
     single, _ = _walk_library(monkeypatch, 0.0, continuation_kind="sequential")
     names = [continuation.gait_name(s) for s in WALK_SPEEDS]
-    assert list(parallel.gaits) == list(inline.gaits) == list(single.gaits) == names
+    assert list(parallel.gaits) == list(inline.gaits) == list(cheap.gaits) == list(single.gaits) == names
     rows = [line.split()[0] for line in log.splitlines() if line.strip()[:1].isdigit() and "Solve" in line]
     assert rows == [f"{s:.3f}" for s in WALK_SPEEDS]
-    assert parallel.iterations == inline.iterations
+    assert parallel.iterations == inline.iterations == cheap.iterations
+    for name in names:
+        np.testing.assert_array_equal(parallel.gaits[name].q, cheap.gaits[name].q, err_msg=name)
     # this process walks the first four speeds as the one chain does, bit for bit; the worker reaches the fifth in
     # one long step from the first gait
     assert parallel.iterations[:4] == single.iterations[:4]

@@ -8,8 +8,8 @@ constant`` every gait after the first keeps the first one's half-gait duration (
 length alone, as the paper builds its library); with a number, every gait has that duration. A warm start that
 fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start. On more than
 one core, a relaxed cold start runs its first stage in a worker process during the NLP build
-(:data:`PARALLEL_COLD_START`), and with ``continuation: interleaved`` or ``split`` the gaits after it run as two
-chains, one of them in a worker (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`).
+(:data:`PARALLEL_COLD_START`), and with ``continuation: interleaved`` or ``split`` the gaits after it are walked as
+two chains, the second in a worker where that pays (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`): the same gaits either way.
 """
 
 from __future__ import annotations
@@ -84,8 +84,9 @@ WARM_MAX_ITER = 250
 # relaxed stage), so on two cores the build drops out of the library's wall time; the worker computes what the
 # parent would have, bit for bit. False: the relaxed stage runs in the parent, after the build.
 PARALLEL_COLD_START = True
-# After the first gait, an interleaved or split continuation whose solves take seconds runs as two chains on two
-# cores, one in a forked worker (:func:`_chains`); cheaper solves are not worth a process
+# After the first gait, an interleaved or split continuation walks two chains (:func:`_chains`); where solves take
+# seconds and there are two cores, the second runs in a forked worker, else after the first in this process (the
+# same gaits, bit for bit: cheaper solves are not worth a process)
 PARALLEL_CHAINS_MIN_SOLVE_S = 1.0
 
 
@@ -149,7 +150,8 @@ def solve_library(
     ``log`` receives the progress table: "stdout" (the default, looked up at call time), a stream, or None.
     ``start`` (a decision vector and where it came from, see :mod:`hybridopt.solve.seed`) replaces the cold start
     of the first speed; if IPOPT does not converge from it, the cold start follows. After the first speed an
-    ``interleaved`` or ``split`` continuation runs as two chains on two cores (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`)."""
+    ``interleaved`` or ``split`` continuation walks two chains, on two cores where that pays
+    (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`)."""
     log = sys.stdout if log == "stdout" else log
     began = time.perf_counter()
     # the half-gait duration every solve is held to (None: free); a "constant" period is the first gait's
@@ -206,11 +208,17 @@ def solve_library(
             stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
         rest = list(enumerate(speeds))[1:]
         chains_began = time.perf_counter()
-        two = tr.config.continuation != "sequential" and first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S
-        if two and len(rest) >= 2 and _parallel():
-            _two_chains(stepper, first, *_chains(tr.config.continuation, rest), table)
-        else:
+        if tr.config.continuation == "sequential" or len(rest) < 2:
             stepper.chain(first, rest, table.add)
+        else:  # the problem's two chains, whatever the machine: where they run changes the wall time, not the gaits
+            here, there = _chains(tr.config.continuation, rest)
+            if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and _parallel():
+                _two_chains(stepper, first, here, there, table)
+            else:  # one after the other; each stops at its own failure, the first in speed order is raised
+                stepper.chain(first, here, table.add)
+                failed = table.first_failure()
+                if failed is None or failed > there[0][0]:  # some speed of the second chain comes before it
+                    stepper.chain(first, there, table.add)
         table.raise_first_failure()
         report.continuation_wall_s = time.perf_counter() - chains_began
     for step in table.steps():
