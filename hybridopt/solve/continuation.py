@@ -412,14 +412,15 @@ class _StopChainError(Exception):
 
 
 def _chains(kind: str, rest: list[tuple[int, float]]) -> tuple[list[tuple[int, float]], list[tuple[int, float]]]:
-    """The speeds after the first as (this process's chain, the worker's), each to be walked from the first gait.
+    """The speeds after the first as two chains, each walked from the first gait: (the one this process walks,
+    the one a worker walks where that pays, see :func:`solve_library`).
 
-    interleaved: every other speed in the worker; each chain steps twice as far as the library. split: two
-    contiguous halves, the slower (the shorter, when the count is odd: its first step is a long one) in the
-    worker, which reaches its first speed in one warm step from the first gait and walks on at the library's
-    steps. On the G1 running family that long step costs a few ordinary ones: 3.0 -> 2.0 m/s took 63
-    iterations, 3.0 -> 1.5 m/s 75, each to the optimum the one-step chain reached (objectives 455.0306 against
-    455.0305 and 314.6757 against 314.6757)."""
+    interleaved: every other speed in the second chain; each chain steps twice as far as the library. split: two
+    contiguous halves, the slower (the shorter, when the count is odd: its first step is a long one) second,
+    reaching its first speed in one warm step from the first gait and walking on at the library's steps. On the
+    G1 running family that long step costs a few ordinary ones: 3.0 -> 2.0 m/s took 63 iterations, 3.0 -> 1.5 m/s
+    75, each to the optimum the 0.1 m/s chain reached (objectives 455.0306 against 455.0305 and 314.6757 against
+    314.6757)."""
     if kind == "interleaved":
         return rest[1::2], rest[0::2]
     half = (len(rest) + 1) // 2
