@@ -189,7 +189,14 @@ def test_split_chains_give_the_one_chain_library(monkeypatch):
 
 
 def test_one_core_runs_everything_in_this_process(monkeypatch):
-    monkeypatch.setattr(continuation, "ForkedTask", lambda *a, **k: pytest.fail("forked on one core"))
+    real_task = continuation.ForkedTask
+
+    def in_process_only(*args, fork: bool = True, **kwargs):
+        if fork:
+            pytest.fail("forked on one core")
+        return real_task(*args, fork=fork, **kwargs)
+
+    monkeypatch.setattr(continuation, "ForkedTask", in_process_only)
     monkeypatch.setattr(continuation, "usable_cores", lambda: 1)
     monkeypatch.setattr(continuation, "PARALLEL_CHAINS_MIN_SOLVE_S", 0.0)
     tr = _relaxed_rabbit_run()

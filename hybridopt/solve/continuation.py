@@ -211,14 +211,8 @@ def solve_library(
         if tr.config.continuation == "sequential" or len(rest) < 2:
             stepper.chain(first, rest, table.add)
         else:  # the problem's two chains, whatever the machine: where they run changes the wall time, not the gaits
-            here, there = _chains(tr.config.continuation, rest)
-            if first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and _parallel():
-                _two_chains(stepper, first, here, there, table)
-            else:  # one after the other; each stops at its own failure, the first in speed order is raised
-                stepper.chain(first, here, table.add)
-                failed = table.first_failure()
-                if failed is None or failed > there[0][0]:  # some speed of the second chain comes before it
-                    stepper.chain(first, there, table.add)
+            fork = first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and _parallel()
+            _two_chains(stepper, first, *_chains(tr.config.continuation, rest), table, fork)
         table.raise_first_failure()
         report.continuation_wall_s = time.perf_counter() - chains_began
     for step in table.steps():
@@ -433,13 +427,15 @@ def _two_chains(
     here: list[tuple[int, float]],
     there: list[tuple[int, float]],
     table: _Table,
+    fork: bool = True,
 ) -> None:
-    """The steps ``here`` in this process, ``there`` in a forked worker, each chain from the first gait; the two
-    run on two cores. The worker posts only each step's progress lines as it goes and returns its steps
-    (solutions, gaits) at the end. On the G1 running library two interleaved chains land on the family of one
-    chain: the same branch change near 1.7 m/s, objectives equal to the printed digits except at 1.6 m/s
-    (279.66 against 279.62). A failure is reported for the first failed speed in speed order, whichever chain it
-    was in and whenever it was seen."""
+    """The steps ``here`` in this process, ``there`` in a forked worker (with ``fork``; else in this process once
+    ``here`` is done), each chain from the first gait; forked, the two run on two cores. The worker posts only
+    each step's progress lines as it goes and returns its steps (solutions, gaits) at the end. On the G1 running
+    library two interleaved chains land on the family of one chain: the same branch change near 1.7 m/s,
+    objectives equal to the printed digits except at 1.6 m/s (279.66 against 279.62). A failure is reported for
+    the first failed speed in speed order, whichever chain it was in and whenever it was seen; a chain that can
+    no longer come before it is not walked."""
 
     def worker_chain(post: Post) -> list[GaitStep]:
         steps: list[GaitStep] = []
@@ -451,7 +447,7 @@ def _two_chains(
         stepper.chain(first, there, keep)
         return steps
 
-    worker = ForkedTask(worker_chain, "continuation chain")
+    worker = ForkedTask(worker_chain, "continuation chain", fork=fork)
     worker_indices = {i for i, _ in there}
     following = {index: later for (index, _), (later, _) in itertools.pairwise(here)}  # this chain's next speed
 

@@ -39,17 +39,18 @@ class ForkedTask(Generic[T]):
     :meth:`result` waits for its return value or raises.
 
     ``nice`` lowers the child's priority: work that is not on the critical path then runs on whatever core the
-    others leave idle instead of slowing them down.
+    others leave idle instead of slowing them down. ``fork=False`` runs the work in the calling process, as where
+    forking is not available (a caller that decides a process does not pay keeps its one code path).
     """
 
-    def __init__(self, work: Callable[[Post], T], name: str, nice: int = 0):
+    def __init__(self, work: Callable[[Post], T], name: str, nice: int = 0, fork: bool = True):
         self.name = name
         self._messages: list[Any] = []
         self._work: Callable[[Post], T] | None = None
         self._process = None
         self._outcome: tuple[bool, Any] | None = None
         self._spent = False  # the result was taken, or the task cancelled
-        if not can_fork():
+        if not (fork and can_fork()):
             self._work = work
             return
         context = multiprocessing.get_context("fork")
