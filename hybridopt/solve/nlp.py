@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from hybridopt.errors import HybridoptError
-from hybridopt.solve.heap import retain_freed_memory
+from hybridopt.solve.runtime import retain_freed_memory, single_threaded_blas
 from hybridopt.transcription.nlp_builder import NLPBuilder
 
 # What made the prototypes fast: exact Hessian, MUMPS without its (expensive, here useless) scaling and
@@ -143,7 +143,8 @@ class NLPSolver:
     ):
         self.nlp = nlp
         self.options = {**DEFAULT_IPOPT, **(ipopt or {})}
-        retain_freed_memory()  # 12% of a G1 solve was page faults on MUMPS's freed workspace (see heap.py)
+        retain_freed_memory()  # 12% of a G1 solve was page faults on MUMPS's freed workspace (see runtime.py)
+        single_threaded_blas()  # the same iterates on any machine (runtime.py)
         start = time.perf_counter()
         self._derivatives = _derivative_functions(nlp, jacobian_block_rows)
         self.solver = self._instance(self.options)
