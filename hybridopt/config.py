@@ -86,6 +86,8 @@ class ProblemConfig:
     integrator: str = "trapezoidal"
     warm_start: str = "primal"  # or "multipliers": continuation passes the neighbour's multipliers, IPOPT warm
     cold_start: str = "direct"  # or "relaxed" / "homotopy": see COLD_STARTS
+    # the relaxed stage's mesh: domain name -> intervals, for the domains it discretizes more coarsely
+    relaxed_intervals: dict[str, int] = field(default_factory=dict)
     continuation: str = "sequential"  # or "interleaved", "split": see CONTINUATIONS
     ground_margin: float = 0.0  # m: free contacts' least height at the nodes between leaving and reaching the ground
     period: str | float = "free"  # the half-gait duration over the library: see PERIODS
@@ -204,6 +206,26 @@ def _period(root: Section, system: HybridSystem) -> str | float:
     return float(value)
 
 
+def _relaxed_intervals(root: Section, system: HybridSystem, cold_start: str) -> dict[str, int]:
+    """Domain name -> the relaxed stage's intervals there (only for a cold start that has a relaxed stage)."""
+    if "relaxed_intervals" not in root:
+        return {}
+    if cold_start not in ("relaxed", "homotopy"):
+        raise root.error(
+            "relaxed_intervals", f"only a relaxed or homotopy cold start has a relaxed stage, not {cold_start!r}"
+        )
+    sec = root.section("relaxed_intervals")
+    names = [d.name for d in system.domains]
+    sec.reject_unknown(set(names))
+    out: dict[str, int] = {}
+    for name in sec.data:
+        value = sec.get(str(name), int)
+        if isinstance(value, bool) or value < 1:
+            raise sec.error(str(name), f"a number of intervals: expected an integer >= 1, got {value!r}")
+        out[str(name)] = value
+    return out
+
+
 def _standing_file(root: Section, path: Path) -> Path | None:
     value = root.get("standing", str, None)
     if value is None:
@@ -246,6 +268,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "standing",
             "integrator",
             "cold_start",
+            "relaxed_intervals",
             "warm_start",
             "continuation",
             "period",
@@ -352,6 +375,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         standing_file=_standing_file(root, path),
         integrator=_choice(root, "integrator", INTEGRATORS),
         cold_start=_choice(root, "cold_start", COLD_STARTS),
+        relaxed_intervals=_relaxed_intervals(root, system, _choice(root, "cold_start", COLD_STARTS)),
         warm_start=_choice(root, "warm_start", ("primal", "multipliers")),
         continuation=_choice(root, "continuation", CONTINUATIONS),
         variable_scaling=_choice(root, "variable_scaling", VARIABLE_SCALINGS),

@@ -65,6 +65,21 @@ CASES = {
         "variable_scaling",
         "expected one of none, physical",
     ),
+    "relaxed mesh without a relaxed stage": (
+        lambda d: d.update(relaxed_intervals={"flight": 6}),
+        "relaxed_intervals",
+        "only a relaxed or homotopy cold start",
+    ),
+    "relaxed mesh of an unknown domain": (
+        lambda d: d.update(cold_start="relaxed", relaxed_intervals={"stance": 6}),
+        "relaxed_intervals.stance",
+        "unknown key (allowed: flight, single_support)",
+    ),
+    "relaxed mesh of no intervals": (
+        lambda d: d.update(cold_start="relaxed", relaxed_intervals={"flight": 0}),
+        "relaxed_intervals.flight",
+        "expected an integer >= 1",
+    ),
     "unknown solver section": (lambda d: d.update(solver={"ipopts": {}}), "solver.ipopts", "unknown key"),
     "empty joint bounds": (lambda d: d.update(joint_bounds={"left_knee": [0.5, 0.2]}), "joint_bounds.left_knee", "<"),
 }

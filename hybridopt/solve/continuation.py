@@ -45,6 +45,8 @@ class ContinuationReport:
     # build adds only what was left of it then) and, for a relaxed start, that stage's own build + solve
     cold_start_s: float = 0.0
     relaxed_stage_s: float = 0.0
+    relaxed_build_s: float = 0.0  # of it, the relaxed NLP's build, and its IPOPT iterations
+    relaxed_iterations: int = 0
     # the gaits after the first, from its end to the last one's: with two chains less than their solve times' sum
     continuation_wall_s: float = 0.0
     n_variables: int = 0
@@ -79,6 +81,10 @@ BRIDGE_DEPTH = 2
 # neighbour: the bridge through a nearer speed is cheaper than letting it run to the cold start's limit. The retry
 # from the neighbour's point has the same cap (without it, one G1 retry ran for more than 30 minutes)
 WARM_MAX_ITER = 250
+# The full problem from a relaxed stage on a coarse mesh (``relaxed_intervals``) gets this many iterations, then the
+# stage is solved again on the problem's own mesh. From the G1's coarse stages it took 59 to 213 (one mesh that the
+# G1 problem does not use, 9 + 9 intervals, did not converge in 300); from its stage on its own mesh 93
+COARSE_START_MAX_ITER = 250
 # A relaxed cold start's first stage needs only the robot and the problem, not the full NLP: it runs in a forked
 # worker while the parent builds the full NLP's derivatives. Both are single-threaded (G1: a 47 s build beside a 50 s
 # relaxed stage), so on two cores the build drops out of the library's wall time; the worker computes what the
@@ -177,21 +183,27 @@ def solve_library(
             print(HEADER, file=log)
         if relaxed:
 
-            def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
+            def guess(
+                tr: GaitTranscription, speed: float, period: float | None, out: TextIO, coarse_mesh: bool = True
+            ) -> np.ndarray:
                 nonlocal background
                 where = ""
-                if background is not None and speed == speeds[0]:
+                if background is not None and speed == speeds[0] and coarse_mesh:
                     stage, background, where = background.result(), None, ", in a worker beside the NLP build"
                 else:
-                    stage = relaxed_solution(tr, speed, ipopt, period)
-                report.relaxed_stage_s = report.relaxed_stage_s or stage.seconds  # the first gait's
+                    stage = relaxed_solution(tr, speed, ipopt, period, coarse_mesh)
+                if not report.relaxed_stage_s:  # the first gait's
+                    report.relaxed_stage_s, report.relaxed_build_s = stage.seconds, stage.build_s
+                    report.relaxed_iterations = stage.iterations
                 print(stage.summary + where, file=out)
                 return fitted_to(tr, stage.x)
 
         else:
             plain_guess = guess
 
-            def guess(tr: GaitTranscription, speed: float, period: float | None, out: TextIO) -> np.ndarray:
+            def guess(
+                tr: GaitTranscription, speed: float, period: float | None, out: TextIO, coarse_mesh: bool = True
+            ) -> np.ndarray:
                 return plain_guess(tr, speed)
 
         stepper = _Stepper(tr, solver, guess, period, tr.config.warm_start == "multipliers", relaxed)
@@ -250,7 +262,9 @@ class _Stepper:
 
     tr: GaitTranscription
     solver: NLPSolver
-    guess: Callable[[GaitTranscription, float, float | None, TextIO], np.ndarray]
+    # (tr, speed, period, log, coarse_mesh=True) -> x0; coarse_mesh=False asks for the relaxed stage on the
+    # problem's own mesh
+    guess: Callable[..., np.ndarray]
     period: float | None
     multipliers: bool
     fitted_start: bool = False  # the guess is the relaxed stage's solution with curves fitted to it
@@ -294,12 +308,24 @@ class _Stepper:
             previous = step
 
     def cold(self, speed: float, bounds: dict[str, np.ndarray], out: TextIO) -> SolveResult:
+        coarse = self.fitted_start and bool(self.tr.config.relaxed_intervals)
         x0 = self.guess(self.tr, speed, self.period, out)
         if self.tr.config.cold_start == "homotopy":
             return homotopy_solve(self.solver, self.tr, x0, speed, out, bounds)
-        return self.solver.solve(
-            x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds, fitted=self.fitted_start
+        result = self.solver.solve(
+            x0,
+            self.tr.parameters(speed),
+            raise_on_failure=False,
+            bounds=bounds,
+            fitted=self.fitted_start,
+            max_iter=COARSE_START_MAX_ITER if coarse else None,
         )
+        if result.converged or not coarse:
+            return result
+        print(f"  from the coarse relaxed stage: {result.status}; the stage again on the problem's mesh", file=out)
+        x0 = self.guess(self.tr, speed, self.period, out, coarse_mesh=False)
+        retry = self.solver.solve(x0, self.tr.parameters(speed), raise_on_failure=False, bounds=bounds, fitted=True)
+        return _accumulate(result, retry)
 
     def warm(
         self, start: SolveResult, speed: float, bounds: dict[str, np.ndarray], multipliers: bool = True

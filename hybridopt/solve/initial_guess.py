@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from hybridopt.bezier import bezier_fit
 from hybridopt.hybrid import plastic_impact_velocity
+from hybridopt.solve.mesh import resample, with_intervals
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 
 
@@ -214,20 +215,32 @@ class RelaxedStart:
     x: np.ndarray
     summary: str  # one progress line: status, iterations, solve and build seconds
     seconds: float  # build + solve
+    build_s: float = 0.0
+    solve_s: float = 0.0
+    iterations: int = 0
 
 
 def relaxed_solution(
-    tr: GaitTranscription, speed: float, ipopt: dict | None = None, period: float | None = None
+    tr: GaitTranscription,
+    speed: float,
+    ipopt: dict | None = None,
+    period: float | None = None,
+    coarse_mesh: bool = True,
 ) -> RelaxedStart:
     """Solve the problem of ``tr`` without its virtual constraints from :func:`initial_guess`: the first stage of
-    :func:`relaxed_guess`, self-contained so that it can run in a worker process while the full NLP is built."""
+    :func:`relaxed_guess`, self-contained so that it can run in a worker process while the full NLP is built.
+    On the problem's ``relaxed_intervals`` mesh unless ``coarse_mesh`` is False; the result is always on the mesh
+    of ``tr``."""
     from hybridopt.solve.nlp import RELAXED_JACOBIAN_BLOCK_ROWS, NLPSolver
 
     began = time.perf_counter()
     # held to ``period`` or not at all: with a free period the relaxed NLP has no period row (one row, even an
     # inactive one, changes the rounding of a start that hard problems are sensitive to)
     config = dataclasses.replace(tr.config, period="free" if period is None else period)
-    relaxed = GaitTranscription(tr.robot, config, virtual_constraints=False)
+    # on the problem's mesh, or on the coarser one the problem asks for (``relaxed_intervals``), whose solution is
+    # carried onto the problem's mesh afterwards
+    coarse = {name: n for name, n in config.relaxed_intervals.items() if coarse_mesh and n != _intervals(tr, name)}
+    relaxed = GaitTranscription(tr.robot, with_intervals(config, coarse), virtual_constraints=False)
     # the relaxed solution is only a start: a bounded effort, and an unconverged but feasible result still helps
     solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), **RELAXED_IPOPT}, RELAXED_JACOBIAN_BLOCK_ROWS)
     result = solver.solve(
@@ -236,11 +249,19 @@ def relaxed_solution(
         raise_on_failure=False,
         bounds=relaxed.bounds(solver.bounds, period),
     )
+    mesh = f", {' + '.join(str(d.domain.intervals) for d in relaxed.domains)} intervals" if coarse else ""
     summary = (
-        f"  relaxed start (no virtual constraints): {result.status}, {result.iterations} iterations, "
+        f"  relaxed start (no virtual constraints{mesh}): {result.status}, {result.iterations} iterations, "
         f"{result.solve_time_s:.1f} s (+{solver.build_time_s:.1f} s build)"
     )
-    return RelaxedStart(result.x, summary, time.perf_counter() - began)
+    x = resample(relaxed, tr, result.x) if coarse else result.x
+    return RelaxedStart(
+        x, summary, time.perf_counter() - began, solver.build_time_s, result.solve_time_s, result.iterations
+    )
+
+
+def _intervals(tr: GaitTranscription, domain: str) -> int:
+    return next(d.domain.intervals for d in tr.domains if d.domain.name == domain)
 
 
 def fitted_to(tr: GaitTranscription, x: np.ndarray) -> np.ndarray:

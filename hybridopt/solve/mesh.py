@@ -1,0 +1,58 @@
+"""A problem on another mesh (the same domains with other interval counts), and a solution carried between meshes.
+
+A cold start's first stage only has to find the shape of a motion, and a coarse mesh finds it for a fraction of the
+price: a NLP with half the nodes builds in half the time, and each IPOPT iteration on it costs about half as much.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+
+from hybridopt.config import ProblemConfig
+from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+# the blocks of a domain that hold one column per node; every other block has the same shape on every mesh
+_NODE_BLOCKS = (".q", ".v", ".a", ".tau", ".lambda[")
+
+
+def with_intervals(config: ProblemConfig, intervals: dict[str, int]) -> ProblemConfig:
+    """``config`` with the named domains discretized into ``intervals[name]`` intervals (the others as they are)."""
+    unknown = set(intervals) - {d.name for d in config.system.domains}
+    if unknown:
+        raise KeyError(f"{config.name}: no domain named {', '.join(sorted(unknown))}")
+    domains = tuple(dataclasses.replace(d, intervals=intervals.get(d.name, d.intervals)) for d in config.system.domains)
+    return dataclasses.replace(config, system=dataclasses.replace(config.system, domains=domains))
+
+
+def resample(source: GaitTranscription, target: GaitTranscription, x: np.ndarray) -> np.ndarray:
+    """The decision vector ``x`` of ``source`` on the mesh of ``target``.
+
+    Per domain, the node values are interpolated piecewise linearly in the domain's phase (node k of n at k/(n−1):
+    the same times for any duration), configurations on the configuration manifold (``pin.interpolate``, so a
+    free-flyer's quaternion stays a unit quaternion). Blocks without nodes (durations, curve coefficients, step
+    length, impact velocities and impulses) are copied. The result satisfies the dynamics only to the coarse mesh's
+    accuracy: it is a start, not a solution."""
+    model = target.robot.model
+    out = target.nlp.initial_guess()
+    for name, block in target.nlp.blocks.items():
+        if name not in source.nlp.blocks:
+            raise KeyError(f"{target.config.name}: the source mesh has no variable {name!r}")
+        value = source.nlp.value(x, name)
+        if value.shape == block.shape:
+            target.nlp.set_initial(out, name, value)
+            continue
+        if not any(marker in name for marker in _NODE_BLOCKS) or value.shape[0] != block.shape[0]:
+            raise ValueError(f"{name}: shape {value.shape} cannot be carried to {block.shape}")
+        s_from, s_to = np.linspace(0.0, 1.0, value.shape[1]), np.linspace(0.0, 1.0, block.shape[1])
+        if name.endswith(".q"):
+            left = np.clip(np.searchsorted(s_from, s_to, side="right") - 1, 0, len(s_from) - 2)
+            fraction = (s_to - s_from[left]) / (s_from[left + 1] - s_from[left])
+            pairs = zip(left, fraction, strict=True)
+            nodes = [pin.interpolate(model, value[:, j], value[:, j + 1], t) for j, t in pairs]
+            target.nlp.set_initial(out, name, np.column_stack(nodes))
+        else:
+            target.nlp.set_initial(out, name, np.array([np.interp(s_to, s_from, row) for row in value]))
+    return out
