@@ -6,12 +6,13 @@ IPOPT + ma57). Here: IPOPT + MUMPS, one NLP build for the whole library (speed i
 warm-started from the previous one. The whole library is solved ``--repeat`` times and the median run is shown.
 
 The G1 running library (20 gaits, 3.0 → 1.1 m/s, 27 outputs) is solved once (minutes): its cold start at the fastest
-speed (the relaxed problem's build and solve, then the full problem), the warm-started gaits, and the whole library
-with its build, against the issue's targets on a 2-core machine; with ``--g1-start-from`` also the re-solve that
-starts from a stored library instead of the cold start. The relaxed stage runs beside the NLP build (and with
-``continuation: interleaved`` or ``split`` the warm starts as two chains on two cores), so per-gait seconds, each
-measured while the other core may be busy too, can add up to more than the wall times printed beside them: the warm
-target is read as 5 s per gait of wall time.
+speed (the relaxed problem's build and solve, on the coarser mesh the problem file asks for, then the full problem; the
+target is read both as the two solves' seconds and as the wall time the cold start adds to the build), the warm-started
+gaits, and the whole library with its build, against the issue's targets on a 2-core machine; with ``--g1-start-from``
+also the re-solve that starts from a stored library instead of the cold start. The relaxed stage runs beside the NLP
+build (and with ``continuation: interleaved`` or ``split`` the warm starts as two chains on two cores), so per-gait
+seconds, each measured while the other core may be busy too, can add up to more than the wall times printed beside them:
+the warm target is read as 5 s per gait of wall time.
 
     python benchmarks/solve.py [--problem robots/rabbit/walk.yaml] [--repeat 3] [--g1 | --no-g1] [--ipopt k=v ...]
                                [--g1-start-from library/g1_run.h5]
@@ -57,6 +58,8 @@ def run_once(problem: Path, ipopt: dict, start_from: Path | None = None) -> dict
     return {
         "cold_start_s": report.cold_start_s,
         "relaxed_stage_s": report.relaxed_stage_s,
+        "relaxed_build_s": report.relaxed_build_s,
+        "relaxed_iterations": report.relaxed_iterations,
         "continuation_wall_s": report.continuation_wall_s,
         "wall_s": report.wall_time_s + transcribe_s,
         "transcribe_s": transcribe_s,
@@ -98,13 +101,20 @@ def print_g1(run: dict) -> None:
         f"constraints; one run"
     )
     print(f"{'':<44} {'seconds':>9} {'iterations':>11} {'target [s]':>11}")
-    cold = run["relaxed_stage_s"] + run["first_s"]
-    print(f"{'cold 3.0 m/s: relaxed stage (its build + solve)':<44} {run['relaxed_stage_s']:9.1f} {'':>11} {'':>11}")
-    print(f"{'cold 3.0 m/s: full problem':<44} {run['first_s']:9.1f} {its[0]:11d} {'':>11}")
-    print(f"{'cold 3.0 m/s: total (without the build)':<44} {cold:9.1f} {'':>11} {G1_TARGETS['cold']:11.0f}")
+    relaxed_solve = run["relaxed_stage_s"] - run["relaxed_build_s"]
+    cold = relaxed_solve + run["first_s"]
+    print(f"{'cold 3.0 m/s: relaxed stage, its NLP build':<44} {run['relaxed_build_s']:9.1f} {'':>11} {'':>11}")
     print(
-        f"{'  of it after the NLP build (stage in a worker)':<44} {run['cold_start_s'] + run['first_s']:9.1f} "
-        f"{'':>11} {'':>11}"
+        f"{'cold 3.0 m/s: relaxed stage, its solve':<44} {relaxed_solve:9.1f} {run['relaxed_iterations']:11d} {'':>11}"
+    )
+    print(f"{'cold 3.0 m/s: full problem':<44} {run['first_s']:9.1f} {its[0]:11d} {'':>11}")
+    print(
+        f"{'cold 3.0 m/s: both solves (builds apart)':<44} {cold:9.1f} {run['relaxed_iterations'] + its[0]:11d} "
+        f"{G1_TARGETS['cold']:11.0f}"
+    )
+    print(
+        f"{'cold 3.0 m/s: wall time after the NLP build':<44} {run['cold_start_s'] + run['first_s']:9.1f} "
+        f"{'':>11} {G1_TARGETS['cold']:11.0f}"
     )
     warm = np.array(run["warm_s"])
     print(

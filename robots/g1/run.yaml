@@ -53,6 +53,12 @@ outputs:
 # the first (fastest) gait is started from a solve without virtual constraints, with curves fitted to it; every
 # slower gait from its neighbour's solution and multipliers
 cold_start: relaxed
+# that first stage on a coarser mesh (the full problem's: 16 + 20), carried onto the problem's mesh by
+# interpolation: a NLP of half the nodes builds and iterates in about half the time, so the stage ends before the
+# full NLP's build. Measured at 3.0 m/s as relaxed + full iterations, every one to the same optimum (809.037):
+# 16 + 20 (no coarse stage) 118 + 93; 8 + 8 99 + 59; 10 + 10 57 + 89; 8 + 6 73 + 92; 6 + 10 108 + 80;
+# 8 + 10 63 + 132; 12 + 10 64 + 109; 6 + 8 97 + 213 (the full problem's count is sensitive to its start)
+relaxed_intervals: {single_support: 8, flight: 8}
 warm_start: multipliers
 # as in the paper, every gait keeps the first one's half-gait duration (0.276 s) and slows down through its step
 # length. Solved unscaled, 1.1 m/s did not converge at that period; scaled, and with the optimality tolerance
