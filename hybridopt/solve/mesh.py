@@ -1,7 +1,8 @@
 """A problem on another mesh (the same domains with other interval counts), and a solution carried between meshes.
 
-A cold start's first stage only has to find the shape of a motion, and a coarse mesh finds it for a fraction of the
-price: a NLP with half the nodes builds in half the time, and each IPOPT iteration on it costs about half as much.
+A cold start's first stage only has to find the shape of a motion, and a coarse mesh finds it for less: the G1
+running problem's relaxed stage on 8 + 8 intervals instead of 16 + 20 builds in 8.5 s instead of 18.4 s and takes
+0.13 s per iteration instead of 0.16 s (each beside the full NLP's build).
 """
 
 from __future__ import annotations

@@ -54,8 +54,8 @@ outputs:
 # slower gait from its neighbour's solution and multipliers
 cold_start: relaxed
 # that first stage on a coarser mesh (the full problem's: 16 + 20), carried onto the problem's mesh by
-# interpolation: a NLP of half the nodes builds and iterates in about half the time, so the stage ends before the
-# full NLP's build. Measured at 3.0 m/s as relaxed + full iterations, every one to the same optimum (809.037):
+# interpolation: it builds in 8.5 s instead of 18.4 s and iterates in 0.13 s instead of 0.16 s beside the full
+# NLP's build, so the stage ends about when that build does. Measured at 3.0 m/s as relaxed + full iterations, every one to the same optimum (809.037):
 # 16 + 20 (no coarse stage) 118 + 93; 8 + 8 99 + 59; 10 + 10 57 + 89; 8 + 6 73 + 92; 6 + 10 108 + 80;
 # 8 + 10 63 + 132; 12 + 10 64 + 109; 6 + 8 97 + 213 (the full problem's count is sensitive to its start)
 relaxed_intervals: {single_support: 8, flight: 8}
