@@ -352,6 +352,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
     for key, value in pose.items():
         if not isinstance(value, int | float) or isinstance(value, bool):
             raise pose.error(str(key), f"expected a joint angle in radians, got {value!r}")
+    cold_start = _choice(root, "cold_start", COLD_STARTS)
     return ProblemConfig(
         file=path,
         name=root.get("name", str),
@@ -374,8 +375,8 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         output_path=(path.parent / output).resolve() if output else None,
         standing_file=_standing_file(root, path),
         integrator=_choice(root, "integrator", INTEGRATORS),
-        cold_start=_choice(root, "cold_start", COLD_STARTS),
-        relaxed_intervals=_relaxed_intervals(root, system, _choice(root, "cold_start", COLD_STARTS)),
+        cold_start=cold_start,
+        relaxed_intervals=_relaxed_intervals(root, system, cold_start),
         warm_start=_choice(root, "warm_start", ("primal", "multipliers")),
         continuation=_choice(root, "continuation", CONTINUATIONS),
         variable_scaling=_choice(root, "variable_scaling", VARIABLE_SCALINGS),

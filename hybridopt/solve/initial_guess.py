@@ -215,8 +215,7 @@ class RelaxedStart:
     x: np.ndarray
     summary: str  # one progress line: status, iterations, solve and build seconds
     seconds: float  # build + solve
-    build_s: float = 0.0
-    solve_s: float = 0.0
+    build_s: float = 0.0  # of it, the relaxed NLP's build
     iterations: int = 0
 
 
@@ -239,7 +238,7 @@ def relaxed_solution(
     config = dataclasses.replace(tr.config, period="free" if period is None else period)
     # on the problem's mesh, or on the coarser one the problem asks for (``relaxed_intervals``), whose solution is
     # carried onto the problem's mesh afterwards
-    coarse = {name: n for name, n in config.relaxed_intervals.items() if coarse_mesh and n != _intervals(tr, name)}
+    coarse = config.relaxed_intervals if coarse_mesh else {}
     relaxed = GaitTranscription(tr.robot, with_intervals(config, coarse), virtual_constraints=False)
     # the relaxed solution is only a start: a bounded effort, and an unconverged but feasible result still helps
     solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), **RELAXED_IPOPT}, RELAXED_JACOBIAN_BLOCK_ROWS)
@@ -255,13 +254,7 @@ def relaxed_solution(
         f"{result.solve_time_s:.1f} s (+{solver.build_time_s:.1f} s build)"
     )
     x = resample(relaxed, tr, result.x) if coarse else result.x
-    return RelaxedStart(
-        x, summary, time.perf_counter() - began, solver.build_time_s, result.solve_time_s, result.iterations
-    )
-
-
-def _intervals(tr: GaitTranscription, domain: str) -> int:
-    return next(d.domain.intervals for d in tr.domains if d.domain.name == domain)
+    return RelaxedStart(x, summary, time.perf_counter() - began, solver.build_time_s, result.iterations)
 
 
 def fitted_to(tr: GaitTranscription, x: np.ndarray) -> np.ndarray:

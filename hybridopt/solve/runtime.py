@@ -31,7 +31,7 @@ _M_MMAP_THRESHOLD = -3
 # blocks below this come from the heap; MUMPS's largest on the G1 running NLP are well under it
 _MMAP_THRESHOLD_BYTES = 1 << 30
 # free memory at the heap's top is returned to the OS only beyond this
-_TRIM_THRESHOLD_BYTES = 1 << 31
+_TRIM_THRESHOLD_BYTES = (1 << 31) - 1  # the largest an int parameter holds
 
 
 @functools.cache
@@ -47,7 +47,7 @@ def retain_freed_memory() -> bool:
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
     return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)) and bool(
-        mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_BYTES - 1)
+        mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_BYTES)
     )
 
 
