@@ -1,19 +1,20 @@
 """Policy steps per second of the G1 running environment against raw MuJoCo stepping, measured in the same run.
 
 For 1, 16, 64 and 128 environments: `env.step` (physics + state read + reference, outputs, CLF rewards, observations,
-resets; under inference mode, as rsl-rl's runner calls it) beside stepping the very same MjModel/MjData objects on the
-same thread pool with nothing but `mj_step` (decimation 4, 200 Hz: one `mj_step(m, d, 4)` call per environment).
-Blocks alternate between the two; the raw block replays, step by step, the states the env block went through
-(mj_setState, untimed), so both simulate the same contacts under the same machine load. The median block is
-reported. Overhead = env time / raw time - 1 (target ≤ 25%); "read" is the backend's share beyond mj_step (state
-copies, its split of the step into mj_step2 ... mj_step1), "torch" the rest (reference, outputs, rewards,
-observations, resets). Two regimes: episodes never end (steady state), and falls end them (zero actions: the robots
-fall within a second, so the env pays for resets, randomization draws and reset-state evaluation every step). The
-env's own work per step (a few hundred small tensor operations) hardly depends on the batch size, so its share falls
-as the batch grows: one environment is all overhead, a training batch much less.
+resets; under inference mode, as rsl-rl's runner calls it) beside a twin MuJoCo batch of the same model, the same
+per-environment parameters and the same threads, stepped with nothing but `mj_step` (decimation 4, 200 Hz: one
+`Batch.step(nstep=4)` call, no outputs bound). Blocks alternate between the two; the raw block replays, step by step,
+the states the env block went through (the batch's state rows, copied in untimed), so both simulate the same
+contacts under the same machine load. The median block is reported. Overhead = env time / raw time - 1 (target
+≤ 25%); "read" is the backend's share beyond mj_step (the new state's kinematics and sensors, copying them out),
+"torch" the rest (reference, outputs, rewards, observations, resets). Two regimes: episodes never end (steady
+state), and falls end them (zero actions: the robots fall within a second, so the env pays for resets,
+randomization draws and reset-state evaluation every step). The env's own work per step (a few hundred small tensor
+operations) hardly depends on the batch size, so its share falls as the batch grows: one environment is all
+overhead, a training batch much less.
 
 Links collide as fitted capsules, as in training; `--body-collision meshes` runs the model with the link meshes
-(34 MB per environment's model, its physics ~1.5x slower).
+(a 34 MB model, its physics ~1.5x slower).
 
     python benchmarks/env.py [--envs 1 16 64 128] [--steps 50] [--blocks 5] [--library PATH] [--body-collision K]
 """
@@ -26,9 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import mujoco
-import numpy as np
 import torch
+from mujoco.batch import Batch
 
 from rl_consumer.config import DEFAULT_LIBRARY, EnvConfig
 from rl_consumer.env import G1RunEnv
@@ -36,38 +36,16 @@ from rl_consumer.synthetic import cached_synthetic_library
 from rl_consumer.task import BODY_COLLISION, load_task
 
 
-def raw_step(env: G1RunEnv) -> None:
-    """What the env's physics costs with no environment around it: mj_step only, same objects, same pool."""
+def raw_twin(env: G1RunEnv) -> Batch:
+    """What the env's physics costs with no environment around it: a batch of the same model with the same
+    per-environment parameters and threads, stepped with nothing but mj_step (no outputs, no stages after)."""
     backend = env.backend
-    decimation = backend.decimation
-
-    def work(chunk) -> None:
-        for i in chunk:
-            mujoco.mj_step(backend.models[i], backend.datas[i], decimation)  # one call: the fastest way from Python
-
-    if backend._pool is None:  # the benchmark reuses the backend's own threads
-        work(backend._chunks[0])
-    else:
-        list(backend._pool.map(work, backend._chunks))
-
-
-_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
-def snapshot(env: G1RunEnv) -> list:
-    out = []
-    for m, d in zip(env.backend.models, env.backend.datas, strict=True):
-        state = np.empty(mujoco.mj_stateSize(m, _SPEC))
-        mujoco.mj_getState(m, d, state, _SPEC)
-        out.append(state)
-    return out
-
-
-def restore(env: G1RunEnv, states: list, forward: bool) -> None:
-    for m, d, state in zip(env.backend.models, env.backend.datas, states, strict=True):
-        mujoco.mj_setState(m, d, state, _SPEC)
-        if forward:  # the env's next mj_step2 needs the step-1 quantities of this state
-            mujoco.mj_forward(m, d)
+    twin = Batch(backend.batch.model, env.num_envs, nthread=backend.batch.nthread, persistent=True)
+    if backend.randomized:
+        for name, values in backend.params.items():
+            twin.expand(name)[:] = values
+        twin.set_const()
+    return twin
 
 
 def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> dict[str, float]:
@@ -77,6 +55,8 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> d
     if not falls:  # steady state: no episode ends, so no resets (a fallen robot keeps being simulated)
         cfg.terminations.illegal_contact, cfg.terminations.min_base_height = False, -1e9
     env = G1RunEnv(cfg, task=task)
+    twin = raw_twin(env)
+    decimation = env.backend.decimation
     actions = torch.zeros(n, env.num_actions)
     env_times, raw_times, physics_times = [], [], []
     step_backend = env.backend.step
@@ -98,20 +78,18 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> d
                 spent[0] = t_env = t_raw = 0.0
                 replay = []
                 for _ in range(steps):
-                    replay.append(snapshot(env))
+                    replay.append(env.backend.batch.state.copy())  # integration state: controls, warmstart
                     t0 = time.perf_counter()
                     env.step(actions)
                     t_env += time.perf_counter() - t0
                 env_times.append(t_env)
                 physics_times.append(spent[0])
-                after = snapshot(env)
                 for states in replay:
-                    restore(env, states, forward=False)
+                    twin.state[:] = states
                     t0 = time.perf_counter()
-                    raw_step(env)
+                    twin.step(nstep=decimation)
                     t_raw += time.perf_counter() - t0
                 raw_times.append(t_raw)
-                restore(env, after, forward=True)
     finally:
         env.close()
     t_env, t_raw = statistics.median(env_times), statistics.median(raw_times)
@@ -120,7 +98,7 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> d
         "raw": n * steps / t_raw,
         "env": n * steps / t_env,
         "overhead": t_env / t_raw - 1.0,
-        "read": (t_backend - t_raw) / t_raw,  # kinematics refresh + copying the state out, inside the pool
+        "read": (t_backend - t_raw) / t_raw,  # the new state's kinematics and sensors, copying the state out
         "torch": (t_env - t_backend) / t_raw,  # reference, outputs, rewards, observations, resets
     }
 

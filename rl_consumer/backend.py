@@ -1,28 +1,27 @@
 """The physics behind the environment, kept behind one small interface: reset, step, read state, set params.
 
 Rewards, observations and the reference only ever see a :class:`SimState` of batched torch tensors, so a batched
-GPU engine (mujoco-warp) can replace :class:`MujocoCpuBackend` without touching them. The CPU backend keeps one
-MjData (and, when physics is randomized, one MjModel) per environment and steps them on a thread pool: MuJoCo
-releases the GIL inside its C calls, so the threads run the physics in parallel.
+GPU engine (mujoco-warp) can replace :class:`MujocoCpuBackend` without touching them. The CPU backend is MuJoCo's
+own batched simulation (``mujoco.batch``): one persistent MjData per environment, stepped on MuJoCo's thread pool
+in one call per policy step, with no Python (and no GIL) per environment; randomized parameters are the batch's
+per-simulation model fields, so one model serves every environment.
 
 Everything the task reads comes from MuJoCo sensors (sites' pose and velocity, the whole-robot COM, contact
-sensors on the feet), so one copy of ``sensordata`` per environment replaces dozens of Python-level reads. A policy
-step ends with ``mj_step1`` and the next one begins with the matching ``mj_step2``: the same work as ``mj_step``,
-but it leaves positions, velocities and their sensors evaluated at the new state; contact forces are those of the
-last step's solve.
+sensors on the feet), copied out by the batch after every call. A policy step is ``decimation`` calls to
+``mj_step`` and then the position and velocity stages at the new state (what ``mj_step1`` computes), which the
+next step continues from instead of recomputing: positions, velocities and their sensors describe the new state;
+contact forces are those of the last step's solve.
 """
 
 from __future__ import annotations
 
-import copy
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from typing import Protocol
 
 import mujoco
 import numpy as np
 import torch
+from mujoco.batch import Batch, SimulationError
 
 from rl_consumer.spatial import quat_wxyz_to_matrix_numpy
 
@@ -126,7 +125,19 @@ class _SensorIndex:
 
 
 class MujocoCpuBackend:
-    """C MuJoCo, one MjData per environment, a thread pool over them."""
+    """C MuJoCo's batched simulation (``mujoco.batch.Batch``, persistent: one MjData per environment)."""
+
+    # the model fields physics randomization writes: per-environment values in the batch when randomized
+    RANDOMIZED_FIELDS = (
+        "actuator_gainprm",
+        "actuator_biasprm",
+        "body_ipos",
+        "body_mass",
+        "geom_solref",
+        "geom_friction",
+        "dof_frictionloss",
+        "dof_armature",
+    )
 
     def __init__(
         self,
@@ -134,14 +145,14 @@ class MujocoCpuBackend:
         num_envs: int,
         decimation: int,
         torso_body: int,
-        per_env_models: bool = True,
+        randomized: bool = True,
         num_threads: int = 0,
         max_speed: float = 1e3,
     ) -> None:
         self.num_envs, self.decimation, self.max_speed = num_envs, decimation, max_speed
-        self.base = model
-        self.models = [copy.deepcopy(model) for _ in range(num_envs)] if per_env_models else [model] * num_envs
-        self.datas = [mujoco.MjData(m) for m in self.models]
+        self.batch = Batch(model, num_envs, nthread=num_threads, persistent=True)
+        self.randomized = randomized
+        self.params = {name: self.batch.expand(name) for name in self.RANDOMIZED_FIELDS} if randomized else {}
         self.torso_body = torso_body
         self.index = _SensorIndex(model)
         feet = [int(model.sensor(f"foot{i}").objid[0]) for i in range(2)]
@@ -154,46 +165,37 @@ class MujocoCpuBackend:
             "armature": model.dof_armature.copy(),
         }
         self._dofs = np.array([model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in range(model.nu)])
+        b = self.batch
+        # state fields are live views of the batch's state rows (a write is the state of the next call), outputs
+        # are refreshed by every call on a simulation: bound once, read in place
+        self._qpos_rows, self._qvel_rows, self._ctrl_rows = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self._sensors, self._force_rows = b.bind("sensordata"), b.bind("actuator_force")
         n = num_envs
         self._qpos, self._qvel = np.zeros((n, model.nq)), np.zeros((n, model.nv))
-        self._sensors, self._force = np.zeros((n, model.nsensordata)), np.zeros((n, model.nu))
+        self._force = np.zeros((n, model.nu))
         self._bad = np.zeros(n, dtype=bool)
+        self._failed = np.zeros(n, dtype=bool)
         self._invalid = np.zeros(n, dtype=bool)
         self._warnings = np.zeros(n, dtype=np.int64)
-        threads = num_threads or os.cpu_count() or 1
-        self._chunks = [c for c in np.array_split(np.arange(n), min(threads, n)) if len(c)]
-        self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
-        self._ctrl = np.zeros((n, model.nu))
-        # MjData's arrays are numpy views of its C buffers, which live as long as the MjData: the whole batch is
-        # read with one concatenation per field into the (flat) batch array after a step, no Python per
-        # environment inside the threads (np.stack costs 2-4x as much: it reshapes every view in Python first)
-        self._counts = np.zeros((n, len(self.datas[0].warning.number)), dtype=self.datas[0].warning.number.dtype)
-        self._views = [
-            (self._qpos, [d.qpos for d in self.datas]),
-            (self._qvel, [d.qvel for d in self.datas]),
-            (self._sensors, [d.sensordata for d in self.datas]),
-            (self._force, [d.actuator_force for d in self.datas]),
-            (self._counts, [d.warning.number for d in self.datas]),
-        ]
         self._state: SimState | None = None
 
     # ------------------------------------------------------------------------------------------ interface
     def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        for row, i in enumerate(np.asarray(env_ids)):
-            m, d = self.models[i], self.datas[i]
-            mujoco.mj_resetData(m, d)
-            d.qpos[:], d.qvel[:] = qpos[row], qvel[row]
-            d.ctrl[:] = qpos[row][7:]  # hold the reset pose until the first action
-            mujoco.mj_forward(m, d)
-        self._read(env_ids)  # mj_resetData cleared their warning counts: their new state is not a divergence
+        ids = np.asarray(env_ids, dtype=np.int64)
+        if not len(ids):
+            return
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)  # defaults: no warmstart, no warnings
+        self._qpos_rows[ids], self._qvel_rows[ids] = qpos, qvel
+        self._ctrl_rows[ids] = np.asarray(qpos)[:, 7:]  # hold the reset pose until the first action
+        self._failed[ids] = False
+        self._call(self.batch.forward, ids, mujoco.mjtStage.mjSTAGE_ACC)
+        self._read(ids)  # the reset cleared their warning counts: their new state is not a divergence
         self._check()
 
     def step(self, ctrl: np.ndarray) -> None:
-        self._ctrl[:] = ctrl
-        if self._pool is None:
-            self._work(self._chunks[0])
-        else:
-            list(self._pool.map(self._work, self._chunks))
+        self._ctrl_rows[:] = ctrl
+        self._failed[:] = False
+        self._call(self.batch.step, None, mujoco.mjtStage.mjSTAGE_VEL, nstep=self.decimation)
         self._read()
         self._check()
 
@@ -217,67 +219,69 @@ class MujocoCpuBackend:
                 foot_force=t(np.linalg.norm(sensors[:, ix.foot_force], axis=-1)),
                 actuator_force=t(self._force),
                 illegal_contact=t(sensors[:, ix.robot_found] > found),
-                unstable=t(self._bad | self._invalid),
+                unstable=t(self._bad | self._invalid | self._failed),
             )
         return self._state
 
     def set_params(self, env_ids: np.ndarray, params: PhysicsParams) -> None:
-        nominal = self._nominal
-        for row, i in enumerate(np.asarray(env_ids)):
-            m = self.models[i]
-            if m is self.base:
-                raise RuntimeError("physics parameters need per-environment models (per_env_models=True)")
-            kp = nominal["gain"] * params.kp_scale[row]
-            m.actuator_gainprm[:, 0] = kp
-            m.actuator_biasprm[:, 1] = -kp
-            m.actuator_biasprm[:, 2] = -nominal["kd"] * params.kd_scale[row]
-            m.body_ipos[self.torso_body] = nominal["ipos"] + params.torso_com_offset[row]
-            m.body_mass[self.torso_body] = max(0.1, nominal["mass"] + float(params.torso_added_mass[row]))
-            m.geom_solref[self._contact_geoms] = params.contact_solref[row]
-            m.geom_friction[self._contact_geoms, 0] = params.ground_friction[row]
-            m.dof_frictionloss[self._dofs] = params.joint_friction[row]
-            m.dof_armature[self._dofs] = nominal["armature"][self._dofs] * params.armature_scale[row]
-            mujoco.mj_setConst(m, self.datas[i])
+        if not self.randomized:
+            raise RuntimeError("physics parameters need a randomized backend (randomized=True)")
+        ids = np.asarray(env_ids, dtype=np.int64)
+        if not len(ids):
+            return
+        p, nominal, cols = self.params, self._nominal, ids[:, None]
+        kp = nominal["gain"] * params.kp_scale
+        p["actuator_gainprm"][ids, :, 0] = kp
+        p["actuator_biasprm"][ids, :, 1] = -kp
+        p["actuator_biasprm"][ids, :, 2] = -nominal["kd"] * params.kd_scale
+        p["body_ipos"][ids, self.torso_body] = nominal["ipos"] + params.torso_com_offset
+        p["body_mass"][ids, self.torso_body] = np.maximum(0.1, nominal["mass"] + params.torso_added_mass)
+        p["geom_solref"][cols, self._contact_geoms] = params.contact_solref[:, None]
+        p["geom_friction"][cols, self._contact_geoms, 0] = params.ground_friction[:, None]
+        p["dof_frictionloss"][cols, self._dofs] = params.joint_friction
+        p["dof_armature"][cols, self._dofs] = nominal["armature"][self._dofs] * params.armature_scale
+        self.batch.set_const(ids)  # mass, armature and gains enter the model's derived constants
 
     def add_base_velocity(self, env_ids: np.ndarray, dv: np.ndarray) -> None:
-        for row, i in enumerate(np.asarray(env_ids)):
-            d = self.datas[i]
-            d.qvel[0:3] += dv[row]
-            mujoco.mj_forward(self.models[i], d)  # the next mj_step2 needs velocity terms of the pushed state
-        self._read(env_ids)
+        ids = np.asarray(env_ids, dtype=np.int64)
+        if not len(ids):
+            return
+        self._qvel_rows[ids, 0:3] += dv
+        self._call(self.batch.forward, ids, mujoco.mjtStage.mjSTAGE_VEL)  # sensors of the pushed state
+        self._read(ids)
         self._check()
 
+    def get_data(self, env: int) -> mujoco.MjData:
+        """A copy of environment `env`'s whole MjData (to render it, or to check it with plain MuJoCo)."""
+        return self.batch.get_data(env)
+
+    def get_model(self, env: int) -> mujoco.MjModel:
+        """A copy of the model environment `env` runs on, its randomized parameters included."""
+        return self.batch.get_model(env)
+
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        """Nothing to release: the batch's threads end with it (kept for the PhysicsBackend interface)."""
 
     # ------------------------------------------------------------------------------------------ internals
+    def _call(self, method, ids: np.ndarray | None, stage: mujoco.mjtStage, **kwargs) -> None:
+        """Run a batch call; simulations in which MuJoCo raised keep their state and are marked unstable (the
+        env resets them) instead of ending training."""
+        try:
+            method(ids, stage=stage, **kwargs)
+        except SimulationError as err:
+            self._failed[err.ids] = True
+
     def _check(self) -> None:
         with np.errstate(invalid="ignore"):
             speed = np.abs(self._qvel).max(axis=1)
         self._invalid = ~(np.isfinite(self._qpos).all(axis=1) & (speed <= self.max_speed))  # NaN fails both
 
-    def _work(self, chunk: np.ndarray) -> None:
-        for i in chunk:
-            m, d = self.models[i], self.datas[i]
-            d.ctrl[:] = self._ctrl[i]
-            # = (mj_step2, mj_step1) per physics step, bit for bit, in 3 calls instead of 2 per step: 11% less
-            # time at 64 envs on 2 threads (each call from Python takes and gives back the GIL)
-            mujoco.mj_step2(m, d)  # finishes the step the last mj_step1 began
-            if self.decimation > 1:
-                mujoco.mj_step(m, d, self.decimation - 1)
-            mujoco.mj_step1(m, d)
-
     def _read(self, env_ids: np.ndarray | None = None) -> None:
-        """Copy the batch out of the MjData (only rows `env_ids` where only those changed)."""
+        """Copy the state out of the batch's rows (only rows `env_ids` where only those changed)."""
         self._state = None
-        for out, views in self._views:
-            if env_ids is None:
-                np.concatenate(views, out=out.reshape(-1))
-            else:
-                for i in env_ids:
-                    out[i] = views[i]
-        count = self._counts[:, _BAD].sum(1)  # MuJoCo resets a diverging state, counts a warning
+        rows = slice(None) if env_ids is None else env_ids
+        self._qpos[rows], self._qvel[rows] = self._qpos_rows[rows], self._qvel_rows[rows]
+        self._force[rows] = self._force_rows[rows]
+        count = self.batch.warning[:, _BAD, 1].sum(1)  # MuJoCo resets a diverging state, counts a warning
         self._bad = count > self._warnings
         self._warnings = count

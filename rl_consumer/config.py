@@ -22,9 +22,9 @@ class SimConfig:
     physics_dt: float = 0.005  # code: 200 Hz
     decimation: int = 4  # code: 50 Hz policy
     episode_length_s: float = 20.0  # code
-    num_threads: int = 0  # physics worker threads; 0 = one per CPU core
+    num_threads: int = 0  # physics threads of MuJoCo's batch, the caller's included; 0 = one per CPU core
     # ours: links other than the feet collide as capsules fitted to their meshes ("meshes": the meshes themselves,
-    # 34 MB per environment's model instead of 75 kB, physics ~1.5x slower); see rl_consumer/collision.py
+    # a 34 MB model instead of 75 kB, physics ~1.5x slower); see rl_consumer/collision.py
     body_collision: str = "capsules"
 
     @property

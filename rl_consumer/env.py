@@ -72,7 +72,7 @@ class G1RunEnv(VecEnv):
             cfg.num_envs,
             cfg.sim.decimation,
             t.model.body(g1.TORSO_BODY).id,
-            per_env_models=cfg.randomization.enabled,
+            randomized=cfg.randomization.enabled,
             num_threads=cfg.sim.num_threads,
             max_speed=cfg.terminations.max_speed,
         )

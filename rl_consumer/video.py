@@ -18,7 +18,6 @@ from rl_consumer.env import G1RunEnv
 class VideoRecorder:
     def __init__(self, env: G1RunEnv, width: int = 320, height: int = 240, every: int = 2) -> None:
         # env 0's state, shown on the model with the link meshes (the simulated one may have capsules)
-        self.source = env.backend.datas[0]  # type: ignore[attr-defined]
         self.model = env.task.render_model()
         self.data = mujoco.MjData(self.model)
         try:
@@ -38,7 +37,8 @@ class VideoRecorder:
     def __call__(self, env: G1RunEnv) -> None:
         self.count += 1
         if self.count % self.every == 0:
-            self.data.qpos[:], self.data.qvel[:] = self.source.qpos, self.source.qvel
+            state = env.backend.state()
+            self.data.qpos[:], self.data.qvel[:] = state.qpos[0].numpy(), state.qvel[0].numpy()
             mujoco.mj_forward(self.model, self.data)
             self.renderer.update_scene(self.data, camera=self.camera)
             self.frames.append(self.renderer.render().copy())

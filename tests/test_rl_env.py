@@ -3,12 +3,14 @@ survives broken physics, terminates falls, and its commands, PD layer and random
 
 from __future__ import annotations
 
+import copy
 import math
 
 import mujoco
 import numpy as np
 import pytest
 import torch
+from mujoco.batch import SimulationError
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
@@ -94,18 +96,40 @@ def test_unstable_physics_resets_that_env_and_is_counted(library):
     env = G1RunEnv(_config(library))
     try:
         env.step(torch.zeros(N, env.num_actions))
-        env.backend.datas[1].qvel[:] = np.nan
+        env.backend.batch.qvel[1] = np.nan  # the state of environment 1's next call
         obs, reward, dones, extras = env.step(torch.zeros(N, env.num_actions))
         assert bool(dones[1]) and not bool(extras["time_outs"][1])
         assert float(extras["log"]["Termination/unstable"]) >= 1
         assert env.unstable_total >= 1
         assert torch.isfinite(obs["policy"]).all() and torch.isfinite(obs["critic"]).all()
         assert torch.isfinite(reward).all()
-        assert np.isfinite(env.backend.datas[1].qvel).all()  # reset to a valid state
+        assert np.isfinite(env.backend.batch.qvel[1]).all()  # reset to a valid state
         # the reset rows were tracked on their own: the result equals tracking every env from scratch
         full = env._track(env.backend.state(), torch.zeros(N, dtype=torch.bool))
         assert torch.allclose(full.V, env.tracking.V) and torch.allclose(full.y, env.tracking.y)
         assert torch.equal(full.ref.right, env.tracking.ref.right)
+    finally:
+        env.close()
+
+
+def test_mujoco_error_in_one_env_resets_it_and_training_goes_on(library):
+    """MuJoCo raising inside one simulation of the batch (an arena overflow, say) leaves that environment's
+    state as it was; the env counts it as unstable and resets it instead of ending training."""
+    env = G1RunEnv(_config(library))
+    try:
+        batch, step = env.backend.batch, env.backend.batch.step
+
+        def failing(ids=None, nstep=1, stage=0):
+            step(ids, nstep=nstep, stage=stage)
+            raise SimulationError(np.array([2]), "mj_stackAlloc: insufficient memory")
+
+        batch.step = failing
+        _, _, dones, extras = env.step(torch.zeros(N, env.num_actions))
+        assert dones.tolist() == [False, False, True, False] and not bool(extras["time_outs"][2])
+        assert float(extras["log"]["Termination/unstable"]) == 1
+        batch.step = step
+        _, _, dones, _ = env.step(torch.zeros(N, env.num_actions))
+        assert not dones.any() and env.unstable_total == 1
     finally:
         env.close()
 
@@ -118,12 +142,12 @@ def test_fall_terminates_without_time_out(env):
     _, _, dones, extras = env.step(torch.zeros(N, env.num_actions))
     assert bool(dones[2]) and not bool(extras["time_outs"][2])
     assert float(extras["log"]["Termination/fall"]) >= 1 / N
-    assert env.backend.datas[2].qpos[2] > 0.5  # reset, standing again
+    assert env.backend.state().qpos[2, 2] > 0.5  # reset, standing again
 
 
 def test_state_equals_every_mjdata_after_partial_resets_and_pushes(env):
     """A reset or a push copies only its own rows out of MuJoCo, and the state is assembled once per change:
-    after both, the batch must still hold exactly what every MjData holds."""
+    after both, the batch must still hold exactly what every environment's MjData holds."""
     backend = env.backend
     env.step(torch.zeros(N, env.num_actions))
     before = backend.state()
@@ -133,7 +157,8 @@ def test_state_equals_every_mjdata_after_partial_resets_and_pushes(env):
     backend.add_base_velocity(np.array([3]), np.array([[0.5, 0.0, 0.0]]))
     state = backend.state()
     assert state is not before and state is backend.state()  # reassembled after the change, then reused
-    for i, d in enumerate(backend.datas):
+    for i in range(N):
+        d = backend.get_data(i)
         assert np.array_equal(state.qpos[i].numpy(), d.qpos) and np.array_equal(state.qvel[i].numpy(), d.qvel)
         assert np.array_equal(state.actuator_force[i].numpy(), d.actuator_force)
         assert np.allclose(state.site_pos[i].numpy(), d.site_xpos, atol=1e-12)
@@ -142,26 +167,26 @@ def test_state_equals_every_mjdata_after_partial_resets_and_pushes(env):
 
 
 def test_backend_step_is_plain_mj_step_bit_for_bit(library):
-    """The backend splits a policy step into mj_step2, mj_step(n - 1), mj_step1: the same physics as n plain
-    mj_step calls from the same state and controls, to the last bit."""
+    """A policy step of MuJoCo's batch (randomized parameters, position and velocity stages at the new state) is
+    the same physics as `decimation` plain mj_step calls on one MjData and that environment's model, from the
+    same state and controls, to the last bit; so are the sensors a forward pass gives at the new state."""
     env = G1RunEnv(_config(library))
     backend = env.backend
     env.step(torch.zeros(N, env.num_actions))
-    copies = []
-    for m, d in zip(backend.models, backend.datas, strict=True):
-        twin = mujoco.MjData(m)
-        mujoco.mj_copyData(twin, m, d)
-        copies.append(twin)
+    env.step(0.2 * torch.ones(N, env.num_actions))  # warm-started solver, contacts
+    twins = [(backend.get_model(i), backend.get_data(i)) for i in range(N)]
+    assert not np.allclose(twins[0][0].geom_friction, twins[1][0].geom_friction)  # each its own parameters
     ctrl = env.task.default_joint_pos + 0.1 * np.random.default_rng(5).standard_normal((N, env.num_actions))
     backend.step(ctrl)
-    for i, (m, twin) in enumerate(zip(backend.models, copies, strict=True)):
+    state = backend.state()
+    kinematic = env.task.model.sensor("foot0").adr[0]  # contact sensors: the last solve's, not compared
+    for i, (m, twin) in enumerate(twins):
         twin.ctrl[:] = ctrl[i]
         for _ in range(backend.decimation):
             mujoco.mj_step(m, twin)
-        mujoco.mj_forward(m, twin)  # position and velocity sensors of the new state, as the backend's mj_step1
-        d, kinematic = backend.datas[i], m.sensor("foot0").adr[0]  # contact sensors: the last solve's, not compared
-        assert np.array_equal(d.qpos, twin.qpos) and np.array_equal(d.qvel, twin.qvel)
-        assert np.array_equal(d.sensordata[:kinematic], twin.sensordata[:kinematic])
+        mujoco.mj_forward(m, twin)  # position and velocity sensors of the new state
+        assert np.array_equal(state.qpos[i].numpy(), twin.qpos) and np.array_equal(state.qvel[i].numpy(), twin.qvel)
+        assert np.array_equal(backend.get_data(i).sensordata[:kinematic], twin.sensordata[:kinematic])
     env.close()
 
 
@@ -190,8 +215,7 @@ def test_pd_layer_in_the_loop_commands_from_the_state(library):
     cfg = _config(library, commands__straight_running_fraction=1.0, commands__standing_fraction=0.0)
     env = G1RunEnv(cfg)
     try:
-        for i in range(N):  # offset every robot sideways from its line
-            env.backend.datas[i].qpos[1] += 0.2
+        env.backend.batch.qpos[:, 1] += 0.2  # offset every robot sideways from its line
         env.step(torch.zeros(N, env.num_actions))
         assert env.commands.straight.all()
         assert (env.commands.vy < 0).all()  # steering back towards the line
@@ -203,15 +227,26 @@ def test_pd_layer_in_the_loop_commands_from_the_state(library):
 def test_randomization_changes_the_physics_per_env(library):
     env = G1RunEnv(_config(library))
     try:
-        kp = np.stack([m.actuator_gainprm[:, 0] for m in env.backend.models])
+        models = [env.backend.get_model(i) for i in range(N)]
+        kp = np.stack([m.actuator_gainprm[:, 0] for m in models])
         nominal = env.task.model.actuator_gainprm[:, 0]
         assert np.abs(kp - nominal).max() > 0 and not np.allclose(kp[0], kp[1])
         lo, hi = env.cfg.randomization.kp_scale
         assert (kp / nominal >= lo - 1e-12).all() and (kp / nominal <= hi + 1e-12).all()
         assert torch.allclose(env.kp, torch.from_numpy(kp))  # the torque-limit term sees the same gains
         floor = mujoco.mj_name2id(env.task.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-        frictions = [m.geom_friction[floor, 0] for m in env.backend.models]
+        frictions = [m.geom_friction[floor, 0] for m in models]
         assert len(set(frictions)) == N
+        torso = env.task.model.body("torso_link").id
+        masses = [m.body_mass[torso] for m in models]
+        assert len(set(masses)) == N
+        # the derived constants followed the new parameters: they are what mj_setConst gives each model
+        for m in models[:2]:
+            again = copy.copy(m)
+            mujoco.mj_setConst(again, mujoco.MjData(again))
+            assert np.allclose(m.body_invweight0, again.body_invweight0, rtol=1e-12)
+            assert np.allclose(m.dof_invweight0, again.dof_invweight0, rtol=1e-12)
+        assert not np.allclose(models[0].body_invweight0, env.task.model.body_invweight0)
     finally:
         env.close()
 
@@ -219,7 +254,8 @@ def test_randomization_changes_the_physics_per_env(library):
 def test_no_randomization_shares_the_nominal_model(library):
     env = G1RunEnv(_config(library, randomization__enabled=False))
     try:
-        assert all(m is env.task.model for m in env.backend.models)
+        assert all(env.backend.batch.expanded(f) is None for f in env.backend.RANDOMIZED_FIELDS)
+        assert np.array_equal(env.backend.get_model(2).geom_friction, env.task.model.geom_friction)
     finally:
         env.close()
 

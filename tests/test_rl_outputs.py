@@ -37,7 +37,7 @@ def layout(task):
 
 def _backend(task, n: int) -> MujocoCpuBackend:
     torso = task.model.body(g1.TORSO_BODY).id
-    return MujocoCpuBackend(task.model, n, 4, torso, per_env_models=False, num_threads=1)
+    return MujocoCpuBackend(task.model, n, 4, torso, randomized=False, num_threads=1)
 
 
 def _measure_nodes(task, layout, gait_index: int, side: int):
