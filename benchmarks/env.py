@@ -16,7 +16,11 @@ overhead, a training batch much less.
 Links collide as fitted capsules, as in training; `--body-collision meshes` runs the model with the link meshes
 (a 34 MB model, its physics ~1.5x slower).
 
+By default the env's tensor work runs as torch.compile graphs, as in training (the first environment of each size
+compiles them, outside the timing); `--eager` times it without.
+
     python benchmarks/env.py [--envs 1 16 64 128] [--steps 50] [--blocks 5] [--library PATH] [--body-collision K]
+                             [--eager]
 """
 
 from __future__ import annotations
@@ -48,9 +52,10 @@ def raw_twin(env: G1RunEnv) -> Batch:
     return twin
 
 
-def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> dict[str, float]:
+def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, compile: bool) -> dict[str, float]:
     cfg = EnvConfig(num_envs=n)
     cfg.sim.num_threads = threads
+    cfg.sim.compile = compile
     cfg.sim.body_collision = task.body_collision
     if not falls:  # steady state: no episode ends, so no resets (a fallen robot keeps being simulated)
         cfg.terminations.illegal_contact, cfg.terminations.min_base_height = False, -1e9
@@ -73,7 +78,9 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool) -> d
     try:
         with torch.inference_mode():
             for _ in range(3):
-                env.step(actions)  # warm up
+                env.step(actions)  # warm up: compiles the step's graph
+            no_latch = torch.zeros(n, dtype=torch.bool)
+            env._run(env._retrack, env.backend.state(), no_latch)  # and the after-reset one, outside the timing
             for _ in range(blocks):
                 spent[0] = t_env = t_raw = 0.0
                 replay = []
@@ -111,6 +118,7 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per core)")
     p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
     p.add_argument("--body-collision", default="capsules", choices=BODY_COLLISION, help="link collision geometry")
+    p.add_argument("--eager", action="store_true", help="the env's tensor work without torch.compile")
     a = p.parse_args()
     torch.set_num_threads(1)
     library = Path(a.library) if a.library else DEFAULT_LIBRARY
@@ -118,12 +126,12 @@ def main() -> None:
         library = cached_synthetic_library(Path(tempfile.gettempdir()))
     task = load_task(library, body_collision=a.body_collision)
     print(f"G1 running env, 200 Hz physics, decimation 4, zero actions, library {library.name}, "
-          f"{a.body_collision} for the links")  # fmt: skip
+          f"{a.body_collision} for the links, tensor work {'eager' if a.eager else 'compiled'}")  # fmt: skip
     print(f"{'envs':>5} {'episodes':>9} {'raw MuJoCo':>12} {'env':>12} {'overhead':>9} {'= read':>8} {'+ torch':>8}")
     print(f"{'':>5} {'':>9} {'steps/s':>12} {'steps/s':>12}")
     for falls in (False, True):
         for n in a.envs:
-            r = bench(task, n, a.steps, a.blocks, a.threads, falls)
+            r = bench(task, n, a.steps, a.blocks, a.threads, falls, not a.eager)
             print(
                 f"{n:5d} {'end+reset' if falls else 'no ends':>9} {r['raw']:12.0f} {r['env']:12.0f} "
                 f"{100 * r['overhead']:8.1f}% {100 * r['read']:7.1f}% {100 * r['torch']:7.1f}%",

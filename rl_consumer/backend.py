@@ -15,7 +15,7 @@ contact forces are those of the last step's solve.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Protocol
 
 import mujoco
@@ -50,9 +50,6 @@ class SimState:
     actuator_force: torch.Tensor  # [N, nu] applied joint torques (after the actuators' force limits)
     illegal_contact: torch.Tensor  # [N] bool: a body other than the feet touches the ground
     unstable: torch.Tensor  # [N] bool: NaN/inf, a MuJoCo bad-state warning, or an absurd speed
-
-    def rows(self, ids: torch.Tensor) -> SimState:
-        return SimState(**{f.name: getattr(self, f.name)[ids] for f in fields(self)})
 
 
 @dataclass

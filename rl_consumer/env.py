@@ -9,12 +9,15 @@ are reset inside `step` (rsl-rl's contract), and unstable physics is counted in 
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
+from torch._dynamo.exc import BackendCompilerFailed
+from torch._inductor.exc import InductorError
 
 from rl_consumer import g1
 from rl_consumer import observations as obs_terms
@@ -31,6 +34,8 @@ from rl_consumer.spatial import yaw_rotation
 from rl_consumer.task import Task, load_task
 
 F64 = torch.float64
+# what torch.compile raises when it cannot build a graph (inductor's C++ compile failing, for one)
+COMPILER_ERRORS = (BackendCompilerFailed, InductorError)
 
 
 @dataclass
@@ -43,14 +48,14 @@ class Tracking:
     V: torch.Tensor  # [N] CLF value
     frame: torch.Tensor  # [N, 3, 3] Rz(heading): world row vectors @ frame = stance-frame components
 
-    def assign(self, ids: torch.Tensor, other: Tracking) -> None:
-        self.ref.assign(ids, other.ref)
-        self.y[ids], self.ydot[ids], self.V[ids], self.frame[ids] = other.y, other.ydot, other.V, other.frame
-
 
 class G1RunEnv(VecEnv):
     """Batched G1 running with CLF rewards from a gait library; see the module text for one step."""
 
+    # Every tensor the env keeps is made and updated under inference mode, where rsl-rl's rollout steps it anyway:
+    # the env never needs autograd, and its compiled graphs then always see one kind of tensor (a tensor made
+    # outside inference mode fails their guards once it is replaced by one made inside, a recompilation each).
+    @torch.inference_mode()
     def __init__(self, cfg: EnvConfig, task: Task | None = None, backend: PhysicsBackend | None = None) -> None:
         self.cfg = cfg
         self.device = cfg.device
@@ -108,6 +113,11 @@ class G1RunEnv(VecEnv):
         self.push_time = next_push_time(cfg.randomization, n, self.rng)
         self.unstable_total = 0
         self.obs_layout: dict[str, list[tuple[str, int]]] | None = None
+        # graphs over the full batch (static shapes): the step, and the tracking after resets; the resets
+        # themselves (varying row counts, random draws, MuJoCo calls) stay eager
+        self._compiled = {f.__name__: torch.compile(f, dynamic=False) for f in (self._core, self._retrack)}
+        if not cfg.sim.compile:
+            self._compiled.clear()
         latch = self._reset_envs(torch.arange(n))
         state = self.backend.state()
         self.tracking = self._track(state, latch)
@@ -118,6 +128,7 @@ class G1RunEnv(VecEnv):
     def get_observations(self) -> TensorDict:
         return self._obs
 
+    @torch.inference_mode()
     def reset(self) -> tuple[TensorDict, dict]:
         latch = self._reset_envs(torch.arange(self.num_envs))
         state = self.backend.state()
@@ -126,6 +137,7 @@ class G1RunEnv(VecEnv):
         self.V_prev = self.tracking.V
         return self._obs, {}
 
+    @torch.inference_mode()
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         self._push()
         self.action = actions.detach().to("cpu", F64)
@@ -133,36 +145,20 @@ class G1RunEnv(VecEnv):
         self.backend.step(targets.numpy())
         state = self.backend.state()
         self.episode_length_buf += 1
-        if self._update_commands(state):  # new speeds: new gaits to follow
+        if self._count_down_commands():  # new speeds: new gaits to follow
             self.selection = self.reference.select(self.commands.vx)
-        latch = self._advance_clock()
-        self.tracking = self._track(state, latch)
-        reward, log = self._rewards(state, targets)
-        fall = state.qpos[:, 2] < self.cfg.terminations.min_base_height
-        if self.cfg.terminations.illegal_contact:
-            fall |= state.illegal_contact
-        unstable = state.unstable.clone()
-        time_out = self.episode_length_buf >= self.max_episode_length
-        dones = fall | unstable | time_out
-        self.unstable_total += int(unstable.sum())
-        log |= {
-            "Termination/fall": fall.float().mean(),
-            "Termination/time_out": time_out.float().mean(),
-            "Termination/unstable": unstable.float().sum(),
-            "Termination/unstable_total": torch.tensor(float(self.unstable_total)),
-        }
+        reward, dones, time_outs, log, clean = self._run(self._core, state, targets)
+        self.unstable_total += int(log["Termination/unstable"])
+        log["Termination/unstable_total"] = torch.tensor(float(self.unstable_total))
         ids = torch.nonzero(dones).squeeze(1)
         if len(ids):  # new episodes: their reference and outputs are those of the reset state, V̇ restarts
             latch = self._reset_envs(ids)
-            state = self.backend.state()
-            self.tracking.assign(ids, self._track(state.rows(ids), latch[ids], ids))
+            self.tracking, clean = self._run(self._retrack, self.backend.state(), latch)
         self.V_prev = self.tracking.V
-        obs = self._observe(state)
+        obs = self._with_noise(clean)
         self.prev_action = self.action.clone()
         self._obs = obs
-        reward = torch.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0)
-        extras = {"time_outs": time_out & ~(fall | unstable), "log": log}
-        return obs, reward.to(torch.float32), dones.to(torch.long), extras
+        return obs, reward, dones.to(torch.long), {"time_outs": time_outs, "log": log}
 
     def close(self) -> None:
         close = getattr(self.backend, "close", None)
@@ -170,25 +166,72 @@ class G1RunEnv(VecEnv):
             close()
 
     # ------------------------------------------------------------------------------------------ internals
-    def _update_commands(self, state: SimState) -> bool:
-        """Count the commands down, resample those due, steer the straight runners; True if any was resampled."""
-        cmd, cfg = self.commands, self.cfg.commands
+    def _core(
+        self, state: SimState, targets: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict, torch.Tensor]:
+        """Everything a policy step computes for the whole batch from the new state, with one shape every step
+        (no data-dependent branches), so torch.compile makes it one graph: steering, clock, tracking, rewards,
+        terminations, the noise-free observation. Returns (reward, dones, time_outs, log, observation)."""
+        self._steer(state)
+        latch = self._advance_clock()
+        self.tracking = self._track(state, latch)
+        reward, log = self._rewards(state, targets)
+        fall = state.qpos[:, 2] < self.cfg.terminations.min_base_height
+        if self.cfg.terminations.illegal_contact:
+            fall = fall | state.illegal_contact
+        unstable = state.unstable
+        time_out = self.episode_length_buf >= self.max_episode_length
+        log |= {
+            "Termination/fall": fall.float().mean(),
+            "Termination/time_out": time_out.float().mean(),
+            "Termination/unstable": unstable.float().sum(),
+        }
+        reward = torch.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0).to(torch.float32)
+        return reward, fall | unstable | time_out, time_out & ~(fall | unstable), log, self._observation(state)
+
+    def _retrack(self, state: SimState, latch: torch.Tensor) -> tuple[Tracking, torch.Tensor]:
+        """Tracking and the noise-free observation of every env after some were reset (`latch`: those that take
+        a new stance frame); the others' inputs are unchanged, so are their results."""
+        self.tracking = self._track(state, latch)
+        return self.tracking, self._observation(state)
+
+    def _run(self, step, *args):
+        """`step` (:meth:`_core` or :meth:`_retrack`) compiled where the config asks for it; a compiler that
+        fails (no C++ toolchain, say) is reported once and the env goes on with the same code run eagerly (the
+        failure comes before the graph runs, so nothing is half-updated)."""
+        compiled = self._compiled.get(step.__name__)
+        if compiled is not None:
+            try:
+                return compiled(*args)
+            except COMPILER_ERRORS as err:
+                reason = str(err).splitlines()[0]
+                warnings.warn(f"torch.compile of the env's step failed, running it eagerly: {reason}", stacklevel=3)
+                self._compiled.clear()
+        return step(*args)
+
+    def _count_down_commands(self) -> bool:
+        """Count the commands down and resample those due; True if any was resampled."""
+        cmd = self.commands
         cmd.time_left -= self.dt
         due = torch.nonzero(cmd.time_left <= 0).squeeze(1)
-        resample(cmd, cfg, due, self.gen, new_episode=False)
-        steer = cmd.straight & ~cmd.standing
-        if steer.any():
-            pos, vel = state.qpos[:, :2], state.qvel[:, :2]
-            c, s = torch.cos(cmd.line_yaw), torch.sin(cmd.line_yaw)
-            lateral = -s * pos[:, 0] + c * (pos[:, 1] - cmd.line_y)
-            lateral_rate = -s * vel[:, 0] + c * vel[:, 1]
-            R = state.base_rot
-            yaw = torch.atan2(R[:, 1, 0], R[:, 0, 0])
-            yaw_rate = (R[:, 2] * state.qvel[:, 3:6]).sum(1)  # world z of the base-frame angular velocity
-            vy, wz = straight_running(self.cfg.straight, cfg, lateral, lateral_rate, yaw - cmd.line_yaw, yaw_rate)
-            cmd.vy = torch.where(steer, vy, cmd.vy)
-            cmd.wz = torch.where(steer, wz, cmd.wz)
+        resample(cmd, self.cfg.commands, due, self.gen, new_episode=False)
         return len(due) > 0
+
+    def _steer(self, state: SimState) -> None:
+        """The straight runners' v_y and ω_z from the PD layer (computed for all, taken where it is on)."""
+        cmd = self.commands
+        steer = cmd.straight & ~cmd.standing
+        pos, vel = state.qpos[:, :2], state.qvel[:, :2]
+        c, s = torch.cos(cmd.line_yaw), torch.sin(cmd.line_yaw)
+        lateral = -s * pos[:, 0] + c * (pos[:, 1] - cmd.line_y)
+        lateral_rate = -s * vel[:, 0] + c * vel[:, 1]
+        R = state.base_rot
+        yaw = torch.atan2(R[:, 1, 0], R[:, 0, 0])
+        yaw_rate = (R[:, 2] * state.qvel[:, 3:6]).sum(1)  # world z of the base-frame angular velocity
+        vy, wz = straight_running(self.cfg.straight, self.cfg.commands, lateral, lateral_rate, yaw - cmd.line_yaw,
+                                  yaw_rate)  # fmt: skip
+        cmd.vy = torch.where(steer, vy, cmd.vy)
+        cmd.wz = torch.where(steer, wz, cmd.wz)
 
     def _advance_clock(self) -> torch.Tensor:
         """Advance every running env's gait phase by Δt / (2 step duration); standing envs hold theirs. Returns
@@ -200,28 +243,34 @@ class G1RunEnv(VecEnv):
         self.phase, self.was_standing = new, standing.clone()
         return latch
 
-    def _track(self, state: SimState, latch: torch.Tensor, ids: torch.Tensor | None = None) -> Tracking:
-        """Reference, measured outputs and V of every env (or of rows `ids`, `state` holding just those rows);
-        envs flagged in `latch` first take their new stance frame."""
+    def _track(self, state: SimState, latch: torch.Tensor) -> Tracking:
+        """Reference, measured outputs and V of every env; envs flagged in `latch` first take their new stance
+        frame."""
         c = self.commands
-        every = slice(None) if ids is None else ids
-        sel = self.selection if ids is None else self.selection.rows(ids)
-        ref = self.reference.evaluate(sel, self.phase[every], c.standing[every], c.vy[every], c.wz[every])
-        rows = torch.nonzero(latch).squeeze(1)
-        if len(rows):
-            target = rows if ids is None else ids[rows]
-            sites = torch.where(ref.right[rows], self.task.foot_sites[1], self.task.foot_sites[0])
-            self.p_ref[target] = state.site_pos[rows, sites]
-            R = state.site_rot[rows, sites]
-            offset = ref.y[rows, self.layout.stance_yaw] if self.layout.stance_yaw >= 0 else 0.0
-            self.heading[target] = torch.atan2(R[:, 1, 0], R[:, 0, 0]) - offset
-        heading = self.heading[every]
-        frame = yaw_rotation(heading)
-        y, yd = measure(self.layout, state, ref.right, self.p_ref[every], heading, frame)
+        ref = self.reference.evaluate(self.selection, self.phase, c.standing, c.vy, c.wz)
+        # every row computes its would-be stance frame and the latched rows take it: one shape for every step
+        sites = torch.where(ref.right, self.task.foot_sites[1], self.task.foot_sites[0])
+        rows = torch.arange(len(sites))
+        R = state.site_rot[rows, sites]
+        offset = ref.y[:, self.layout.stance_yaw] if self.layout.stance_yaw >= 0 else 0.0
+        self.p_ref = torch.where(latch[:, None], state.site_pos[rows, sites], self.p_ref)
+        self.heading = torch.where(latch, torch.atan2(R[:, 1, 0], R[:, 0, 0]) - offset, self.heading)
+        frame = yaw_rotation(self.heading)
+        y, yd = measure(self.layout, state, ref.right, self.p_ref, self.heading, frame)
         e, e_dot = errors(ref.y, ref.ydot, y, yd, self.layout.is_angle)
         return Tracking(ref, y, yd, clf_value_blocks(e, e_dot, self.clf.blocks), frame)
 
     def _observe(self, state: SimState) -> TensorDict:
+        return self._with_noise(self._observation(state))
+
+    def _with_noise(self, clean: torch.Tensor) -> TensorDict:
+        policy = clean[:, : self._noise.shape[0]]  # the actor's terms lead the critic's
+        if self.cfg.observations.noise:
+            policy = obs_terms.add_noise(policy, self._noise, self.gen)
+        return TensorDict({"policy": policy, "critic": clean}, batch_size=[self.num_envs])
+
+    def _observation(self, state: SimState) -> torch.Tensor:
+        """The critic's observation [N, n_critic], float32, without noise (the actor's is its first columns)."""
         tr, R = self.tracking, state.base_rot
         feet = state.site_vel[:, self.foot_sites].unflatten(-1, (2, 3))  # [N, foot, (angular, linear), 3]
         feet = (feet @ tr.frame[:, None])[:, :, [1, 0]].flatten(2)  # stance frame, (lin, ang)
@@ -248,11 +297,7 @@ class G1RunEnv(VecEnv):
         if self.obs_layout is None:
             self.obs_layout = {"policy": obs_terms.layout(actor), "critic": obs_terms.layout(critic)}
             self._noise = obs_terms.noise_scale(self.obs_layout["policy"], self.cfg.observations)
-        clean = obs_terms.concat(critic)
-        policy = clean[:, : self._noise.shape[0]]  # the actor's terms lead the critic's
-        if self.cfg.observations.noise:
-            policy = obs_terms.add_noise(policy, self._noise, self.gen)
-        return TensorDict({"policy": policy, "critic": clean}, batch_size=[self.num_envs])
+        return obs_terms.concat(critic)
 
     def _rewards(self, state: SimState, targets: torch.Tensor) -> tuple[torch.Tensor, dict]:
         ref, V = self.tracking.ref, self.tracking.V
@@ -288,8 +333,7 @@ class G1RunEnv(VecEnv):
         log["Metrics/V"] = V.mean()
         log["Metrics/clf_decay_violation"] = ((V_dot + clf.decay_rate * V) > 0).float().mean()
         log["Metrics/reference_flight"] = ref.in_flight.float().mean()
-        if running.any():
-            log["Metrics/vx_error"] = (vx - self.commands.vx)[running].abs().mean()
+        log["Metrics/vx_error"] = ((vx - self.commands.vx).abs() * running).sum() / running.sum().clamp(min=1)
         return reward, log
 
     def _reset_envs(self, ids: torch.Tensor) -> torch.Tensor:

@@ -46,6 +46,7 @@ def eval_config(cfg: EnvConfig, speeds: list[float], envs_per_speed: int, durati
     cfg.init.reference_state_probability = 0.0 if from_standing else 1.0
     cfg.init.joint_noise = 0.0
     cfg.randomization.enabled = push > 0
+    cfg.sim.compile = False  # an evaluation's few thousand steps do not pay back a compile of ~20 s
     if push > 0:  # pushes only: every physical parameter at its nominal value
         r = cfg.randomization
         r.kp_scale = r.kd_scale = r.armature_scale = (1.0, 1.0)

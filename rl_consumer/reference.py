@@ -14,7 +14,7 @@ translate by v_y τ and turn by ω_z τ, the swing foot moves from -v_y T to +v_
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -34,14 +34,6 @@ class Reference:
     step_time: torch.Tensor  # [N] s since the step started
     step_duration: torch.Tensor  # [N] s
 
-    def rows(self, ids: torch.Tensor) -> Reference:
-        return Reference(**{f.name: getattr(self, f.name)[ids] for f in fields(self)})
-
-    def assign(self, ids: torch.Tensor, other: Reference) -> None:
-        """Overwrite rows `ids` with `other` (aligned with ids)."""
-        for f in fields(self):
-            getattr(self, f.name)[ids] = getattr(other, f.name)
-
 
 @dataclass
 class GaitSelection:
@@ -53,9 +45,6 @@ class GaitSelection:
     durations: torch.Tensor  # [N, n_domains] s
     step_duration: torch.Tensor  # [N] s
     ends: torch.Tensor  # [N, n_domains] s: when each domain ends
-
-    def rows(self, ids: torch.Tensor) -> GaitSelection:
-        return GaitSelection(**{f.name: getattr(self, f.name)[ids] for f in fields(self)})
 
 
 class TorchGaitLibrary:
@@ -160,7 +149,7 @@ class TorchGaitLibrary:
         sign = torch.where(right[:, None], self.sign, 1.0)
         y, yd = y * sign, yd * sign
         tau = step_phase * sel.step_duration
-        if vy is not None and wz is not None and bool((vy != 0).any() | (wz != 0).any()):
+        if vy is not None and wz is not None:  # zero commands bend nothing
             y, yd = bend_for_commands(self.layout, y, yd, tau, sel.step_duration, vy.to(self.dtype), wz.to(self.dtype))
         stand = standing[:, None]
         y, yd = torch.where(stand, self.standing_y, y), torch.where(stand, 0.0, yd)

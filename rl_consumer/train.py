@@ -35,6 +35,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-clf-decay", action="store_true", help="tracking-only reward (the paper's ablation)")
     p.add_argument("--no-randomization", action="store_true")
+    p.add_argument("--no-compile", action="store_true", help="run the env's tensor work eagerly (no torch.compile)")
     p.add_argument("--interpolate", action="store_true", help="interpolate gaits instead of the nearest one")
     p.add_argument("--hidden-dims", type=int, nargs="+", default=list(d.policy.hidden_dims))
     return p.parse_args(argv)
@@ -49,6 +50,7 @@ def make_config(args: argparse.Namespace) -> TrainConfig:
     cfg.env.sim.num_threads = args.threads
     cfg.env.rewards.clf_decay = not args.no_clf_decay
     cfg.env.randomization.enabled = not args.no_randomization
+    cfg.env.sim.compile = not args.no_compile
     cfg.env.commands.interpolate = args.interpolate
     cfg.policy.hidden_dims = tuple(args.hidden_dims)
     cfg.iterations = args.iterations

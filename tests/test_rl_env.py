@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import copy
 import math
+import os
+import subprocess
+import sys
 
 import mujoco
 import numpy as np
@@ -30,6 +33,7 @@ def library(tmp_path_factory):
 def _config(library: str, **changes) -> EnvConfig:
     cfg = EnvConfig(num_envs=N, library=library, seed=3)
     cfg.sim.num_threads = 2
+    cfg.sim.compile = False  # one test below compares the compiled step with this eager one
     for key, value in changes.items():
         section, name = key.split("__")
         setattr(getattr(cfg, section), name, value)
@@ -90,6 +94,60 @@ def test_time_out_resets_and_is_flagged(library):
         assert prev_action.abs().max() == 0
     finally:
         env.close()
+
+
+def test_compiled_step_equals_the_eager_step(library):
+    """torch.compile turns the step's tensor work into one graph (and the tracking after resets into another):
+    the same observations, rewards, dones, time-outs and logs as eager execution, through falls and resets."""
+    envs = [G1RunEnv(_config(library, sim__compile=compiled)) for compiled in (False, True)]
+    gen = torch.Generator().manual_seed(2)
+    actions = [2.0 * torch.randn(N, envs[0].num_actions, generator=gen) for _ in range(40)]
+    try:
+        with torch.inference_mode():
+            runs = [[env.step(a) for a in actions] for env in envs]
+        resets = 0
+        for (obs, reward, dones, extras), (obs_c, reward_c, dones_c, extras_c) in zip(*runs, strict=True):
+            assert torch.equal(dones, dones_c) and torch.equal(extras["time_outs"], extras_c["time_outs"])
+            assert torch.allclose(obs["critic"], obs_c["critic"], atol=1e-5)  # float32
+            assert torch.allclose(obs["policy"], obs_c["policy"], atol=1e-5)  # the same noise draws
+            assert torch.allclose(reward, reward_c, atol=1e-6)
+            assert extras["log"].keys() == extras_c["log"].keys()
+            for key, value in extras["log"].items():
+                assert float(value) == pytest.approx(float(extras_c["log"][key]), abs=1e-9), key
+            resets += int(dones.sum())
+        assert resets >= N  # the comparison went through resets
+        assert envs[1]._compiled  # and the compiled graphs were used, not a fallback
+    finally:
+        for env in envs:
+            env.close()
+
+
+def test_a_failing_compiler_falls_back_to_eager_with_a_warning(library, tmp_path):
+    """No working C++ compiler (inductor's code cannot be built): the env says so once and runs eagerly."""
+    script = f"""
+import warnings, torch, torch._inductor.config
+torch._inductor.config.cpp.cxx = ("/nonexistent/g++",)
+from rl_consumer.config import EnvConfig
+from rl_consumer.env import G1RunEnv
+cfg = EnvConfig(num_envs=2, library={library!r})
+env = G1RunEnv(cfg)
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    for _ in range(3):
+        obs, reward, _, _ = env.step(torch.zeros(2, env.num_actions))
+messages = [str(w.message) for w in caught if "torch.compile" in str(w.message)]
+assert len(messages) == 1 and "running it eagerly" in messages[0], messages
+assert not env._compiled and torch.isfinite(reward).all()
+print("fell back")
+"""
+    done = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(tmp_path / "inductor")},  # nothing compiled to reuse
+    )
+    assert done.returncode == 0 and "fell back" in done.stdout, done.stderr[-3000:]
 
 
 def test_unstable_physics_resets_that_env_and_is_counted(library):
