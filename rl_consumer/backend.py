@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from mujoco.batch import Batch, SimulationError
 
-from rl_consumer.spatial import quat_wxyz_to_matrix_numpy
+from rl_consumer.spatial import quat_wxyz_to_matrix
 
 _W = mujoco.mjtWarning
 _BAD = [int(w) for w in (_W.mjWARN_BADQACC, _W.mjWARN_BADQPOS, _W.mjWARN_BADQVEL)]
@@ -66,13 +66,88 @@ class PhysicsParams:
     ground_friction: np.ndarray  # [k] sliding friction of floor and feet
 
 
+@dataclass
+class RawState:
+    """What a backend copies out of its engine after a step, as tensors over its own buffers (valid until the
+    next step, reset or push). :func:`assemble_state` turns it into a :class:`SimState`: pure torch, so the env's
+    compiled step does that inside its graph."""
+
+    qpos: torch.Tensor  # [N, nq]
+    qvel: torch.Tensor  # [N, nv]
+    sensors: torch.Tensor  # [N, nsensordata], the sensors of add_state_sensors
+    actuator_force: torch.Tensor  # [N, nu]
+    flagged: torch.Tensor  # [N] bool: a MuJoCo bad-state warning or error in the last call
+
+
+@dataclass
+class SensorLayout:
+    """Columns of `sensordata` for each SimState field (needs the sensors of `add_state_sensors`)."""
+
+    pos: torch.Tensor  # [ns, 3] per site
+    quat: torch.Tensor  # [ns, 4]
+    vel: torch.Tensor  # [ns, 6] (angular, linear)
+    com: torch.Tensor  # [3]
+    com_vel: torch.Tensor  # [3]
+    foot_force: torch.Tensor  # [2, 3]
+    foot_found: torch.Tensor  # [2]
+    robot_found: int
+    max_speed: float  # |qvel| beyond this is a divergence, as NaN is
+
+    @staticmethod
+    def of(model: mujoco.MjModel, max_speed: float) -> SensorLayout:
+        def cols(name: str) -> np.ndarray:
+            s = model.sensor(name)
+            return np.arange(s.adr[0], s.adr[0] + s.dim[0])
+
+        sites = [model.site(i).name for i in range(model.nsite)]
+        k = [int(t) for t in _FRAME_SENSORS]
+        t = torch.from_numpy
+        return SensorLayout(
+            pos=t(np.stack([cols(f"{s}:{k[0]}") for s in sites])),
+            quat=t(np.stack([cols(f"{s}:{k[1]}") for s in sites])),
+            vel=t(np.stack([np.r_[cols(f"{s}:{k[2]}"), cols(f"{s}:{k[3]}")] for s in sites])),
+            com=t(cols("com")),
+            com_vel=t(cols("com_vel")),
+            foot_force=t(np.stack([cols(f"foot{i}")[1:4] for i in range(2)])),
+            foot_found=t(np.array([cols(f"foot{i}")[0] for i in range(2)])),
+            robot_found=int(cols("robot_contacts")[0]),
+            max_speed=max_speed,
+        )
+
+
+def assemble_state(raw: RawState, layout: SensorLayout) -> SimState:
+    """The SimState of a raw copy: rotations from the quaternions, foot force magnitudes, illegal contacts
+    (the robot touches the floor more often than its feet do), instability (NaN/inf, absurd speed, flagged)."""
+    sensors, qpos, qvel = raw.sensors, raw.qpos, raw.qvel
+    rots = quat_wxyz_to_matrix(torch.cat((qpos[:, None, 3:7], sensors[:, layout.quat]), dim=1))
+    speed = qvel.abs().amax(dim=1)
+    valid = torch.isfinite(qpos).all(dim=1) & (speed <= layout.max_speed)  # NaN fails both
+    return SimState(
+        qpos=qpos,
+        qvel=qvel,
+        base_rot=rots[:, 0],
+        site_pos=sensors[:, layout.pos],
+        site_rot=rots[:, 1:],
+        site_vel=sensors[:, layout.vel],
+        com_pos=sensors[:, layout.com],
+        com_vel=sensors[:, layout.com_vel],
+        foot_force=torch.linalg.vector_norm(sensors[:, layout.foot_force], dim=-1),
+        actuator_force=raw.actuator_force,
+        illegal_contact=sensors[:, layout.robot_found] > sensors[:, layout.foot_found].sum(1),
+        unstable=raw.flagged | ~valid,
+    )
+
+
 class PhysicsBackend(Protocol):
     num_envs: int
+    layout: SensorLayout
 
     def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None: ...
 
     def step(self, ctrl: np.ndarray) -> None:
         """Hold joint targets `ctrl` [N, nu] for one policy step (`decimation` physics steps)."""
+
+    def raw(self) -> RawState: ...
 
     def state(self) -> SimState: ...
 
@@ -100,25 +175,6 @@ def add_state_sensors(spec: mujoco.MjSpec, root_body: str, feet: tuple[str, str]
     spec.add_sensor(name="robot_contacts", type=_S.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_XBODY,
                     objname=root_body, reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=floor,
                     intprm=[found_force, netforce, 1])  # fmt: skip
-
-
-class _SensorIndex:
-    """Columns of `sensordata` for each SimState field (needs the sensors of `add_state_sensors`)."""
-
-    def __init__(self, model: mujoco.MjModel) -> None:
-        def cols(name: str) -> np.ndarray:
-            s = model.sensor(name)
-            return np.arange(s.adr[0], s.adr[0] + s.dim[0])
-
-        sites = [model.site(i).name for i in range(model.nsite)]
-        k = [int(t) for t in _FRAME_SENSORS]
-        self.pos = np.stack([cols(f"{s}:{k[0]}") for s in sites])
-        self.quat = np.stack([cols(f"{s}:{k[1]}") for s in sites])
-        self.vel = np.stack([np.r_[cols(f"{s}:{k[2]}"), cols(f"{s}:{k[3]}")] for s in sites])
-        self.com, self.com_vel = cols("com"), cols("com_vel")
-        self.foot_force = np.stack([cols(f"foot{i}")[1:4] for i in range(2)])
-        self.foot_found = np.array([cols(f"foot{i}")[0] for i in range(2)])
-        self.robot_found = int(cols("robot_contacts")[0])
 
 
 class MujocoCpuBackend:
@@ -151,7 +207,7 @@ class MujocoCpuBackend:
         self.randomized = randomized
         self.params = {name: self.batch.expand(name) for name in self.RANDOMIZED_FIELDS} if randomized else {}
         self.torso_body = torso_body
-        self.index = _SensorIndex(model)
+        self.layout = SensorLayout.of(model, max_speed)
         feet = [int(model.sensor(f"foot{i}").objid[0]) for i in range(2)]
         self._contact_geoms = np.flatnonzero((model.geom_bodyid == 0) | np.isin(model.geom_bodyid, feet))
         self._nominal = {  # floor and feet: contact parameters are randomized together (MuJoCo mixes a pair's)
@@ -166,14 +222,15 @@ class MujocoCpuBackend:
         # state fields are live views of the batch's state rows (a write is the state of the next call), outputs
         # are refreshed by every call on a simulation: bound once, read in place
         self._qpos_rows, self._qvel_rows, self._ctrl_rows = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        self._sensors, self._force_rows = b.bind("sensordata"), b.bind("actuator_force")
+        self._sensor_rows, self._force_rows = b.bind("sensordata"), b.bind("actuator_force")
         n = num_envs
         self._qpos, self._qvel = np.zeros((n, model.nq)), np.zeros((n, model.nv))
-        self._force = np.zeros((n, model.nu))
-        self._bad = np.zeros(n, dtype=bool)
+        self._sensors, self._force = np.zeros((n, model.nsensordata)), np.zeros((n, model.nu))
+        self._flagged = np.zeros(n, dtype=bool)
         self._failed = np.zeros(n, dtype=bool)
-        self._invalid = np.zeros(n, dtype=bool)
         self._warnings = np.zeros(n, dtype=np.int64)
+        t = torch.from_numpy
+        self._raw = RawState(t(self._qpos), t(self._qvel), t(self._sensors), t(self._force), t(self._flagged))
         self._state: SimState | None = None
 
     # ------------------------------------------------------------------------------------------ interface
@@ -187,37 +244,20 @@ class MujocoCpuBackend:
         self._failed[ids] = False
         self._call(self.batch.forward, ids, mujoco.mjtStage.mjSTAGE_ACC)
         self._read(ids)  # the reset cleared their warning counts: their new state is not a divergence
-        self._check()
 
     def step(self, ctrl: np.ndarray) -> None:
         self._ctrl_rows[:] = ctrl
         self._failed[:] = False
         self._call(self.batch.step, None, mujoco.mjtStage.mjSTAGE_VEL, nstep=self.decimation)
         self._read()
-        self._check()
+
+    def raw(self) -> RawState:
+        return self._raw
 
     def state(self) -> SimState:
-        """Assembled in numpy (the data's own library, and a fraction of torch's cost per call on one step's
-        small arrays), handed over as tensors sharing its memory; once per step, reset or push."""
+        """:func:`assemble_state` of :meth:`raw`, once per step, reset or push."""
         if self._state is None:
-            ix, sensors = self.index, self._sensors
-            rots = quat_wxyz_to_matrix_numpy(np.concatenate((self._qpos[:, None, 3:7], sensors[:, ix.quat]), axis=1))
-            found = sensors[:, ix.foot_found].sum(1)
-            t = torch.from_numpy
-            self._state = SimState(
-                qpos=t(self._qpos),
-                qvel=t(self._qvel),
-                base_rot=t(rots[:, 0]),
-                site_pos=t(sensors[:, ix.pos]),
-                site_rot=t(rots[:, 1:]),
-                site_vel=t(sensors[:, ix.vel]),
-                com_pos=t(sensors[:, ix.com]),
-                com_vel=t(sensors[:, ix.com_vel]),
-                foot_force=t(np.linalg.norm(sensors[:, ix.foot_force], axis=-1)),
-                actuator_force=t(self._force),
-                illegal_contact=t(sensors[:, ix.robot_found] > found),
-                unstable=t(self._bad | self._invalid | self._failed),
-            )
+            self._state = assemble_state(self._raw, self.layout)
         return self._state
 
     def set_params(self, env_ids: np.ndarray, params: PhysicsParams) -> None:
@@ -246,7 +286,6 @@ class MujocoCpuBackend:
         self._qvel_rows[ids, 0:3] += dv
         self._call(self.batch.forward, ids, mujoco.mjtStage.mjSTAGE_VEL)  # sensors of the pushed state
         self._read(ids)
-        self._check()
 
     def get_data(self, env: int) -> mujoco.MjData:
         """A copy of environment `env`'s whole MjData (to render it, or to check it with plain MuJoCo)."""
@@ -268,17 +307,12 @@ class MujocoCpuBackend:
         except SimulationError as err:
             self._failed[err.ids] = True
 
-    def _check(self) -> None:
-        with np.errstate(invalid="ignore"):
-            speed = np.abs(self._qvel).max(axis=1)
-        self._invalid = ~(np.isfinite(self._qpos).all(axis=1) & (speed <= self.max_speed))  # NaN fails both
-
     def _read(self, env_ids: np.ndarray | None = None) -> None:
         """Copy the state out of the batch's rows (only rows `env_ids` where only those changed)."""
         self._state = None
         rows = slice(None) if env_ids is None else env_ids
         self._qpos[rows], self._qvel[rows] = self._qpos_rows[rows], self._qvel_rows[rows]
-        self._force[rows] = self._force_rows[rows]
+        self._sensors[rows], self._force[rows] = self._sensor_rows[rows], self._force_rows[rows]
         count = self.batch.warning[:, _BAD, 1].sum(1)  # MuJoCo resets a diverging state, counts a warning
-        self._bad = count > self._warnings
+        self._flagged[:] = (count > self._warnings) | self._failed
         self._warnings = count

@@ -21,7 +21,7 @@ from torch._inductor.exc import InductorError
 
 from rl_consumer import g1
 from rl_consumer import observations as obs_terms
-from rl_consumer.backend import MujocoCpuBackend, PhysicsBackend, SimState
+from rl_consumer.backend import MujocoCpuBackend, PhysicsBackend, RawState, SimState, assemble_state
 from rl_consumer.clf import build_clf, clf_value_blocks, errors
 from rl_consumer.commands import Commands, resample, straight_running
 from rl_consumer.config import EnvConfig
@@ -143,11 +143,10 @@ class G1RunEnv(VecEnv):
         self.action = actions.detach().to("cpu", F64)
         targets = self.default_joints + self.action_scale * self.action
         self.backend.step(targets.numpy())
-        state = self.backend.state()
         self.episode_length_buf += 1
         if self._count_down_commands():  # new speeds: new gaits to follow
             self.selection = self.reference.select(self.commands.vx)
-        reward, dones, time_outs, log, clean = self._run(self._core, state, targets)
+        reward, dones, time_outs, log, clean = self._run(self._core, self.backend.raw(), targets)
         self.unstable_total += int(log["Termination/unstable"])
         log["Termination/unstable_total"] = torch.tensor(float(self.unstable_total))
         ids = torch.nonzero(dones).squeeze(1)
@@ -167,11 +166,13 @@ class G1RunEnv(VecEnv):
 
     # ------------------------------------------------------------------------------------------ internals
     def _core(
-        self, state: SimState, targets: torch.Tensor
+        self, raw: RawState, targets: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict, torch.Tensor]:
         """Everything a policy step computes for the whole batch from the new state, with one shape every step
-        (no data-dependent branches), so torch.compile makes it one graph: steering, clock, tracking, rewards,
-        terminations, the noise-free observation. Returns (reward, dones, time_outs, log, observation)."""
+        (no data-dependent branches), so torch.compile makes it one graph: the state from the backend's copy,
+        steering, clock, tracking, rewards, terminations, the noise-free observation. Returns (reward, dones,
+        time_outs, log, observation)."""
+        state = assemble_state(raw, self.backend.layout)
         self._steer(state)
         latch = self._advance_clock()
         self.tracking = self._track(state, latch)
@@ -213,9 +214,11 @@ class G1RunEnv(VecEnv):
         """Count the commands down and resample those due; True if any was resampled."""
         cmd = self.commands
         cmd.time_left -= self.dt
-        due = torch.nonzero(cmd.time_left <= 0).squeeze(1)
-        resample(cmd, self.cfg.commands, due, self.gen, new_episode=False)
-        return len(due) > 0
+        due = cmd.time_left <= 0
+        if not due.any():  # most steps
+            return False
+        resample(cmd, self.cfg.commands, torch.nonzero(due).squeeze(1), self.gen, new_episode=False)
+        return True
 
     def _steer(self, state: SimState) -> None:
         """The straight runners' v_y and ω_z from the PD layer (computed for all, taken where it is on)."""

@@ -7,7 +7,6 @@ agrees on one convention.
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 
@@ -61,18 +60,6 @@ def quat_wxyz_to_matrix(q: torch.Tensor) -> torch.Tensor:
     outer = (q[..., :, None] * q[..., None, :]).flatten(-2)
     R = (outer @ _QUAT_TO_MATRIX.to(q.dtype)) / (q * q).sum(-1, keepdim=True)
     return R.unflatten(-1, (3, 3))
-
-
-_QUAT_TO_MATRIX_NUMPY = _QUAT_TO_MATRIX.numpy()
-
-
-def quat_wxyz_to_matrix_numpy(q: np.ndarray) -> np.ndarray:
-    """:func:`quat_wxyz_to_matrix` for a CPU backend's numpy arrays (numpy's per-call cost is a fraction of
-    torch's on the small batches of one step)."""
-    flat = q.reshape(-1, 4)  # one 2-D product: numpy loops over the leading dimensions of a stacked matmul
-    outer = (flat[:, :, None] * flat[:, None, :]).reshape(-1, 16)
-    R = (outer @ _QUAT_TO_MATRIX_NUMPY) / (flat * flat).sum(-1, keepdims=True)
-    return R.reshape(*q.shape[:-1], 3, 3)
 
 
 def yaw_rotation(angle: torch.Tensor) -> torch.Tensor:
