@@ -5,6 +5,7 @@ then reads the run's tensorboard log and writes one PNG: total reward, episode l
 V and the forward-velocity error per iteration. Prints throughput and first/last values of each curve.
 
     python benchmarks/train_cpu.py [--minutes 10] [--num-envs 64] [--library PATH] [--out DIR] [--no-clf-decay]
+                                    [--no-compile]
 """
 
 from __future__ import annotations
@@ -106,6 +107,7 @@ def main() -> None:
     p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
     p.add_argument("--out", default=str(REPO_ROOT / "benchmarks" / "out" / "train_cpu"))
     p.add_argument("--no-clf-decay", action="store_true")
+    p.add_argument("--no-compile", action="store_true", help="the env's tensor work without torch.compile")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     library = Path(a.library) if a.library else DEFAULT_LIBRARY
@@ -114,6 +116,7 @@ def main() -> None:
     cfg = TrainConfig()
     cfg.env.library, cfg.env.num_envs, cfg.env.seed = str(library), a.num_envs, a.seed
     cfg.env.rewards.clf_decay = not a.no_clf_decay
+    cfg.env.sim.compile = not a.no_compile
     cfg.save_interval = 50
     cfg.run_name = "tracking_only" if a.no_clf_decay else "clf"
     out = Path(a.out)
