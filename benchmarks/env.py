@@ -5,13 +5,13 @@ resets; under inference mode, as rsl-rl's runner calls it) beside a twin MuJoCo 
 per-environment parameters and the same threads, stepped with nothing but `mj_step` (decimation 4, 200 Hz: one
 `Batch.step(nstep=4)` call, no outputs bound). Blocks alternate between the two; the raw block replays, step by step,
 the states the env block went through (the batch's state rows, copied in untimed), so both simulate the same
-contacts under the same machine load. The median block is reported. Overhead = env time / raw time - 1 (target
-≤ 25%); "read" is the backend's share beyond mj_step (the new state's kinematics and sensors, copying them out),
-"torch" the rest (reference, outputs, rewards, observations, resets). Two regimes: episodes never end (steady
-state), and falls end them (zero actions: the robots fall within a second, so the env pays for resets,
-randomization draws and reset-state evaluation every step). The env's own work per step (a few hundred small tensor
-operations) hardly depends on the batch size, so its share falls as the batch grows: one environment is all
-overhead, a training batch much less.
+contacts under the same machine load. Each env block is divided by the raw block that follows it, and the block with
+the median ratio is reported. Overhead = env time / raw time - 1 (target ≤ 25%); "read" is the backend's share beyond
+mj_step (the new state's kinematics and sensors, copying them out), "torch" the rest (reference, outputs, rewards,
+observations, resets). Two regimes: episodes never end (steady state), and falls end them (zero actions: the robots
+fall within a second, so the env pays for resets, randomization draws and reset-state evaluation every step). The
+env's own work per step hardly depends on the batch size, so its share falls as the batch grows: one environment is
+all overhead, a training batch much less.
 
 Links collide as fitted capsules, as in training; `--body-collision meshes` runs the model with the link meshes
 (a 34 MB model, its physics ~1.5x slower).
@@ -26,7 +26,6 @@ compiles them, outside the timing); `--eager` times it without.
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -99,8 +98,11 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, comp
                 raw_times.append(t_raw)
     finally:
         env.close()
-    t_env, t_raw = statistics.median(env_times), statistics.median(raw_times)
-    t_backend = statistics.median(physics_times)
+    # each env block is compared with the raw block right after it (the machine's load drifts between blocks);
+    # the block with the median ratio is reported
+    ratios = [e / r for e, r in zip(env_times, raw_times, strict=True)]
+    median = sorted(range(blocks), key=ratios.__getitem__)[blocks // 2]
+    t_env, t_raw, t_backend = env_times[median], raw_times[median], physics_times[median]
     return {
         "raw": n * steps / t_raw,
         "env": n * steps / t_env,
