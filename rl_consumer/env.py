@@ -115,9 +115,8 @@ class G1RunEnv(VecEnv):
         self.obs_layout: dict[str, list[tuple[str, int]]] | None = None
         # graphs over the full batch (static shapes): the step, and the tracking after resets; the resets
         # themselves (varying row counts, random draws, MuJoCo calls) stay eager
-        self._compiled = {f.__name__: torch.compile(f, dynamic=False) for f in (self._core, self._retrack)}
-        if not cfg.sim.compile:
-            self._compiled.clear()
+        graphs = (self._core, self._retrack) if cfg.sim.compile else ()
+        self._compiled = {f.__name__: torch.compile(f, dynamic=False) for f in graphs}
         latch = self._reset_envs(torch.arange(n))
         state = self.backend.state()
         self.tracking = self._track(state, latch)
