@@ -30,6 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from mujoco.batch import Batch
 
@@ -40,15 +41,21 @@ from rl_consumer.task import BODY_COLLISION, load_task
 
 
 def raw_twin(env: G1RunEnv) -> Batch:
-    """What the env's physics costs with no environment around it: a batch of the same model with the same
-    per-environment parameters and threads, stepped with nothing but mj_step (no outputs, no stages after)."""
+    """What the env's physics costs with no environment around it: a batch of the same model and threads,
+    stepped with nothing but mj_step (no outputs, no stages after); :func:`sync_params` gives it the env's
+    per-environment parameters."""
     backend = env.backend
     twin = Batch(backend.batch.model, env.num_envs, nthread=backend.batch.nthread, persistent=True)
-    if backend.randomized:
-        for name, values in backend.params.items():
+    sync_params(env, twin)
+    return twin
+
+
+def sync_params(env: G1RunEnv, twin: Batch) -> None:
+    """The env's current randomized parameters (resets redraw them) in the twin."""
+    if env.backend.randomized:
+        for name, values in env.backend.params.items():
             twin.expand(name)[:] = values
         twin.set_const()
-    return twin
 
 
 def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, compile: bool) -> dict[str, float]:
@@ -66,7 +73,10 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, comp
     step_backend = env.backend.step
     spent = [0.0]
 
+    replay: list[tuple[np.ndarray, np.ndarray]] = []
+
     def timed_backend_step(ctrl) -> None:
+        replay.append((env.backend.batch.state.copy(), ctrl.copy()))  # pushes applied; the new targets
         t0 = time.perf_counter()
         step_backend(ctrl)
         spent[0] += time.perf_counter() - t0
@@ -78,20 +88,22 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, comp
         with torch.inference_mode():
             for _ in range(3):
                 env.step(actions)  # warm up: compiles the step's graph
+            replay.clear()
             no_latch = torch.zeros(n, dtype=torch.bool)
             env._run(env._retrack, env.backend.state(), no_latch)  # and the after-reset one, outside the timing
             for _ in range(blocks):
                 spent[0] = t_env = t_raw = 0.0
-                replay = []
+                replay.clear()
                 for _ in range(steps):
-                    replay.append(env.backend.batch.state.copy())  # integration state: controls, warmstart
                     t0 = time.perf_counter()
                     env.step(actions)
                     t_env += time.perf_counter() - t0
                 env_times.append(t_env)
                 physics_times.append(spent[0])
-                for states in replay:
+                sync_params(env, twin)  # blocks with falls: parameters of the envs reset in the block
+                for states, ctrl in replay:  # integration state (warmstart included) and the step's controls
                     twin.state[:] = states
+                    twin.ctrl[:] = ctrl
                     t0 = time.perf_counter()
                     twin.step(nstep=decimation)
                     t_raw += time.perf_counter() - t0
@@ -123,6 +135,8 @@ def main() -> None:
     p.add_argument("--eager", action="store_true", help="the env's tensor work without torch.compile")
     a = p.parse_args()
     torch.set_num_threads(1)
+    # one compiled graph per batch size and regime, of the same two functions: more than dynamo keeps by default
+    torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 4 * len(a.envs))
     library = Path(a.library) if a.library else DEFAULT_LIBRARY
     if not library.is_file():
         library = cached_synthetic_library(Path(tempfile.gettempdir()))

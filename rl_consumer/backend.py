@@ -35,7 +35,8 @@ _FRAME_SENSORS = (_S.mjSENS_FRAMEPOS, _S.mjSENS_FRAMEQUAT, _S.mjSENS_FRAMEANGVEL
 class SimState:
     """Batched simulator state after a step; world frame unless said otherwise (MuJoCo coordinates).
 
-    Some tensors share memory with the backend's buffers: they hold until the next step or reset (clone to keep).
+    qpos, qvel and actuator_force share memory with the backend's buffers: they hold until the next step, reset
+    or push (clone to keep).
     """
 
     qpos: torch.Tensor  # [N, nq]: p, quat (w, x, y, z), joints
@@ -49,7 +50,7 @@ class SimState:
     foot_force: torch.Tensor  # [N, 2] magnitude of the ground force on each foot (stance-contact order)
     actuator_force: torch.Tensor  # [N, nu] applied joint torques (after the actuators' force limits)
     illegal_contact: torch.Tensor  # [N] bool: a body other than the feet touches the ground
-    unstable: torch.Tensor  # [N] bool: NaN/inf, a MuJoCo bad-state warning, or an absurd speed
+    unstable: torch.Tensor  # [N] bool: NaN/inf, a MuJoCo bad-state warning or error, or an absurd speed
 
 
 @dataclass
@@ -202,7 +203,7 @@ class MujocoCpuBackend:
         num_threads: int = 0,
         max_speed: float = 1e3,
     ) -> None:
-        self.num_envs, self.decimation, self.max_speed = num_envs, decimation, max_speed
+        self.num_envs, self.decimation = num_envs, decimation
         self.batch = Batch(model, num_envs, nthread=num_threads, persistent=True)
         self.randomized = randomized
         self.params = {name: self.batch.expand(name) for name in self.RANDOMIZED_FIELDS} if randomized else {}
@@ -247,7 +248,6 @@ class MujocoCpuBackend:
 
     def step(self, ctrl: np.ndarray) -> None:
         self._ctrl_rows[:] = ctrl
-        self._failed[:] = False
         self._call(self.batch.step, None, mujoco.mjtStage.mjSTAGE_VEL, nstep=self.decimation)
         self._read()
 
@@ -284,7 +284,8 @@ class MujocoCpuBackend:
         if not len(ids):
             return
         self._qvel_rows[ids, 0:3] += dv
-        self._call(self.batch.forward, ids, mujoco.mjtStage.mjSTAGE_VEL)  # sensors of the pushed state
+        # kinematic sensors of the pushed state (contact sensors and actuator forces stay the last solve's)
+        self._call(self.batch.forward, ids, mujoco.mjtStage.mjSTAGE_VEL)
         self._read(ids)
 
     def get_data(self, env: int) -> mujoco.MjData:
@@ -316,3 +317,5 @@ class MujocoCpuBackend:
         count = self.batch.warning[:, _BAD, 1].sum(1)  # MuJoCo resets a diverging state, counts a warning
         self._flagged[:] = (count > self._warnings) | self._failed
         self._warnings = count
+        if env_ids is None:  # a step's read reports them; a reset or push in between keeps them for it
+            self._failed[:] = False

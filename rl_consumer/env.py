@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
-from torch._dynamo.exc import BackendCompilerFailed
+from torch._dynamo.exc import BackendCompilerFailed, Unsupported
 from torch._inductor.exc import InductorError
 
 from rl_consumer import g1
@@ -35,7 +35,7 @@ from rl_consumer.task import Task, load_task
 
 F64 = torch.float64
 # what torch.compile raises when it cannot build a graph (inductor's C++ compile failing, for one)
-COMPILER_ERRORS = (BackendCompilerFailed, InductorError)
+COMPILER_ERRORS = (BackendCompilerFailed, InductorError, Unsupported)
 
 
 @dataclass
@@ -55,6 +55,7 @@ class G1RunEnv(VecEnv):
     # Every tensor the env keeps is made and updated under inference mode, where rsl-rl's rollout steps it anyway:
     # the env never needs autograd, and its compiled graphs then always see one kind of tensor (a tensor made
     # outside inference mode fails their guards once it is replaced by one made inside, a recompilation each).
+    # A buffer rsl-rl assigns from outside (episode_length_buf) is copied into the env's own tensor for that reason.
     @torch.inference_mode()
     def __init__(self, cfg: EnvConfig, task: Task | None = None, backend: PhysicsBackend | None = None) -> None:
         self.cfg = cfg
@@ -102,7 +103,7 @@ class G1RunEnv(VecEnv):
         self.kp = torch.tensor(t.gains.kp, dtype=F64).repeat(n, 1)
         self.kd = torch.tensor(t.gains.kd, dtype=F64).repeat(n, 1)
         self.commands = Commands.zeros(n)
-        self.episode_length_buf = torch.zeros(n, dtype=torch.long)
+        self._episode_length = torch.zeros(n, dtype=torch.long)
         self.phase = torch.zeros(n, dtype=F64)
         self.p_ref = torch.zeros(n, 3, dtype=F64)
         self.heading = torch.zeros(n, dtype=F64)
@@ -114,9 +115,15 @@ class G1RunEnv(VecEnv):
         self.unstable_total = 0
         self.obs_layout: dict[str, list[tuple[str, int]]] | None = None
         # graphs over the full batch (static shapes): the step, and the tracking after resets; the resets
-        # themselves (varying row counts, random draws, MuJoCo calls) stay eager
-        graphs = (self._core, self._retrack) if cfg.sim.compile else ()
-        self._compiled = {f.__name__: torch.compile(f, dynamic=False) for f in graphs}
+        # themselves (varying row counts, random draws, MuJoCo calls) stay eager. fullgraph: a graph break would
+        # split a graph into pieces run one after another, so a failure could come after side effects
+        self._compiled = {}
+        if cfg.sim.compile:
+            try:
+                self._compiled = {f.__name__: torch.compile(f, dynamic=False, fullgraph=True)
+                                  for f in (self._core, self._retrack)}  # fmt: skip
+            except RuntimeError as err:  # torch.compile unsupported here (a Python version, say)
+                warnings.warn(f"torch.compile is unavailable, the env runs eagerly: {err}", stacklevel=2)
         latch = self._reset_envs(torch.arange(n))
         state = self.backend.state()
         self.tracking = self._track(state, latch)
@@ -124,6 +131,16 @@ class G1RunEnv(VecEnv):
         self.V_prev = self.tracking.V
 
     # ------------------------------------------------------------------------------------------ VecEnv
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self._episode_length
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        """rsl-rl sets random episode lengths at the start of training: copied into the env's own tensor."""
+        with torch.inference_mode():
+            self._episode_length.copy_(value)
+
     def get_observations(self) -> TensorDict:
         return self._obs
 
@@ -139,14 +156,16 @@ class G1RunEnv(VecEnv):
     @torch.inference_mode()
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         self._push()
-        self.action = actions.detach().to("cpu", F64)
+        self.action = actions.detach().to("cpu", F64, copy=True)  # resets zero rows of it: never the caller's
         targets = self.default_joints + self.action_scale * self.action
         self.backend.step(targets.numpy())
-        self.episode_length_buf += 1
+        self._episode_length += 1
         if self._count_down_commands():  # new speeds: new gaits to follow
             self.selection = self.reference.select(self.commands.vx)
         reward, dones, time_outs, log, clean = self._run(self._core, self.backend.raw(), targets)
         self.unstable_total += int(log["Termination/unstable"])
+        if not log.pop("_running"):  # no running env: no velocity error to log
+            del log["Metrics/vx_error"]
         log["Termination/unstable_total"] = torch.tensor(float(self.unstable_total))
         ids = torch.nonzero(dones).squeeze(1)
         if len(ids):  # new episodes: their reference and outputs are those of the reset state, V̇ restarts
@@ -180,7 +199,7 @@ class G1RunEnv(VecEnv):
         if self.cfg.terminations.illegal_contact:
             fall = fall | state.illegal_contact
         unstable = state.unstable
-        time_out = self.episode_length_buf >= self.max_episode_length
+        time_out = self._episode_length >= self.max_episode_length
         log |= {
             "Termination/fall": fall.float().mean(),
             "Termination/time_out": time_out.float().mean(),
@@ -336,6 +355,7 @@ class G1RunEnv(VecEnv):
         log["Metrics/clf_decay_violation"] = ((V_dot + clf.decay_rate * V) > 0).float().mean()
         log["Metrics/reference_flight"] = ref.in_flight.float().mean()
         log["Metrics/vx_error"] = ((vx - self.commands.vx).abs() * running).sum() / running.sum().clamp(min=1)
+        log["_running"] = running.any()  # read (and dropped) outside the graph
         return reward, log
 
     def _reset_envs(self, ids: torch.Tensor) -> torch.Tensor:
@@ -353,7 +373,7 @@ class G1RunEnv(VecEnv):
         init = initial_states(self.task, self.reference, self.commands, ids, cfg.init, self.rng)
         self.backend.reset(ids_np, init.qpos, init.qvel)
         self.phase[ids] = torch.from_numpy(init.phase)
-        self.episode_length_buf[ids] = 0
+        self._episode_length[ids] = 0
         self.action[ids] = 0.0
         self.prev_action[ids] = 0.0
         self.was_standing[ids] = self.commands.standing[ids]

@@ -135,7 +135,7 @@ with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
     for _ in range(3):
         obs, reward, _, _ = env.step(torch.zeros(2, env.num_actions))
-messages = [str(w.message) for w in caught if "torch.compile" in str(w.message)]
+messages = [str(w.message) for w in caught if "env's step" in str(w.message)]
 assert len(messages) == 1 and "running it eagerly" in messages[0], messages
 assert not env._compiled and torch.isfinite(reward).all()
 print("fell back")
@@ -188,6 +188,18 @@ def test_mujoco_error_in_one_env_resets_it_and_training_goes_on(library):
         batch.step = step
         _, _, dones, _ = env.step(torch.zeros(N, env.num_actions))
         assert not dones.any() and env.unstable_total == 1
+        # one raised while a reset computed the new state: that env ends at the next step
+        forward = batch.forward
+
+        def failing_forward(ids=None, stage=0):
+            forward(ids, stage=stage)
+            raise SimulationError(np.array([1]), "mj_stackAlloc: insufficient memory")
+
+        batch.forward = failing_forward
+        env.backend.reset(np.array([1]), env.task.default_qpos[None], np.zeros((1, env.task.model.nv)))
+        batch.forward = forward
+        _, _, dones, _ = env.step(torch.zeros(N, env.num_actions))
+        assert dones.tolist() == [False, True, False, False] and env.unstable_total == 2
     finally:
         env.close()
 

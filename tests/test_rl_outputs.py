@@ -144,8 +144,8 @@ def test_heading_frame_undoes_a_turn_of_the_whole_robot(task, layout):
 
 
 def test_state_after_stepping_is_the_state_mujoco_computes_from_scratch(task):
-    """Stepping as mj_step2 + mj_step1 leaves sites, COM and their velocities evaluated at the new state: they
-    equal what a reset (mj_forward) onto the same qpos/qvel computes."""
+    """A step ends with the position and velocity stages of the new state: sites, COM and their velocities equal
+    what a reset (mj_forward) onto the same qpos/qvel computes."""
     stepped, fresh = _backend(task, 1), _backend(task, 1)
     states = task.reference_states[0]
     stepped.reset(np.arange(1), states.qpos[0, :1], states.qvel[0, :1])
