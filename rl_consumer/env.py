@@ -124,11 +124,7 @@ class G1RunEnv(VecEnv):
                                   for f in (self._core, self._retrack)}  # fmt: skip
             except RuntimeError as err:  # torch.compile unsupported here (a Python version, say)
                 warnings.warn(f"torch.compile is unavailable, the env runs eagerly: {err}", stacklevel=2)
-        latch = self._reset_envs(torch.arange(n))
-        state = self.backend.state()
-        self.tracking = self._track(state, latch)
-        self._obs = self._observe(state)
-        self.V_prev = self.tracking.V
+        self.reset()
 
     # ------------------------------------------------------------------------------------------ VecEnv
     @property
@@ -149,7 +145,7 @@ class G1RunEnv(VecEnv):
         latch = self._reset_envs(torch.arange(self.num_envs))
         state = self.backend.state()
         self.tracking = self._track(state, latch)
-        self._obs = self._observe(state)
+        self._obs = self._with_noise(self._observation(state))
         self.V_prev = self.tracking.V
         return self._obs, {}
 
@@ -280,9 +276,6 @@ class G1RunEnv(VecEnv):
         y, yd = measure(self.layout, state, ref.right, self.p_ref, self.heading, frame)
         e, e_dot = errors(ref.y, ref.ydot, y, yd, self.layout.is_angle)
         return Tracking(ref, y, yd, clf_value_blocks(e, e_dot, self.clf.blocks), frame)
-
-    def _observe(self, state: SimState) -> TensorDict:
-        return self._with_noise(self._observation(state))
 
     def _with_noise(self, clean: torch.Tensor) -> TensorDict:
         policy = clean[:, : self._noise.shape[0]]  # the actor's terms lead the critic's

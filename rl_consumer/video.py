@@ -37,8 +37,8 @@ class VideoRecorder:
     def __call__(self, env: G1RunEnv) -> None:
         self.count += 1
         if self.count % self.every == 0:
-            state = env.backend.state()
-            self.data.qpos[:], self.data.qvel[:] = state.qpos[0].numpy(), state.qvel[0].numpy()
+            raw = env.backend.raw()  # the copied-out state, without assembling the whole batch's SimState
+            self.data.qpos[:], self.data.qvel[:] = raw.qpos[0].numpy(), raw.qvel[0].numpy()
             mujoco.mj_forward(self.model, self.data)
             self.renderer.update_scene(self.data, camera=self.camera)
             self.frames.append(self.renderer.render().copy())
