@@ -21,7 +21,7 @@ import torch
 from hybridopt.config import OutputSpec
 from hybridopt.model.symmetry import mirrored_name
 from rl_consumer.backend import SimState
-from rl_consumer.spatial import rpy_from_matrix, rpy_rates, yaw_rotation
+from rl_consumer.spatial import rpy_from_matrix, rpy_rates, small_matmul, yaw_rotation
 from rl_consumer.task import Task
 
 AXIS = {"x": 0, "y": 1, "z": 2}
@@ -159,9 +159,9 @@ def measure(
     points = torch.cat((state.com_pos[:, None], state.site_pos[rows, sites]), dim=1) - p_ref[:, None]  # [N, 1+F, 3]
     vel = state.site_vel[rows, sites]  # [N, F, 6] (angular, linear)
     rates = torch.cat((state.com_vel[:, None], vel[..., 3:], vel[..., :3]), dim=1)  # [N, 1+2F, 3]
-    R = turn[:, None] @ state.site_rot[rows, sites]
+    R = small_matmul(turn[:, None], state.site_rot[rows, sites])
     rpy = rpy_from_matrix(R)  # [N, F, 3]
-    points, rates = (points @ turn_t).flatten(1), rates @ turn_t
+    points, rates = small_matmul(points, turn_t).flatten(1), small_matmul(rates, turn_t)
     F = sites.shape[1]
     joints, joint_rates = layout.joint_qpos.index_select(0, side), layout.joint_qvel.index_select(0, side)
     y_feat = torch.cat((points, rpy.flatten(1), state.qpos.gather(1, joints)), dim=1)

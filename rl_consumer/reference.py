@@ -83,8 +83,10 @@ class TorchGaitLibrary:
         derivative[..., :-1] = monomial[..., 1:] * self._powers[1:]  # d/ds in the same powers of s
         # value and slope coefficients side by side: one gather and one product per evaluation serve both
         self.coefficients = torch.stack((monomial, derivative), dim=-2)  # [G, nd, n, 2, M+1]
-        # one row per (gait, domain): a row gather (index_select) costs a fraction of a two-index gather
-        self._rows = self.coefficients.reshape(-1, 2 * self.coefficients.shape[2], degree + 1)
+        # one row per (gait, domain): a row gather (index_select) costs a fraction of a two-index gather; powers
+        # of s first, outputs last, so that compiled code loads each power's coefficients as contiguous vectors
+        rows = self.coefficients.reshape(-1, 2 * self.coefficients.shape[2], degree + 1)
+        self._rows = rows.transpose(1, 2).contiguous()  # [G nd, M+1, 2n]
         self._n_domains = self.coefficients.shape[1]
         standing = library.standing
         if standing is not None:  # a stored standing pose: its (first domain's) curve at s = 0
@@ -120,14 +122,19 @@ class TorchGaitLibrary:
     def _desired(self, sel: GaitSelection, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """:meth:`step_desired` at step phases already in [0, 1]."""
         t = p * sel.step_duration
-        dom = torch.searchsorted(sel.ends, t[:, None], right=True).clamp(max=sel.ends.shape[1] - 1)  # [N, 1]
+        # the domains that ended by t (searchsorted on the few sorted ends, as a comparison that compiles into
+        # the kernels around it)
+        dom = (sel.ends <= t[:, None]).sum(1, keepdim=True).clamp(max=sel.ends.shape[1] - 1)  # [N, 1]
         T = sel.durations.gather(1, dom).squeeze(1)
         s = ((t - sel.ends.gather(1, dom).squeeze(1) + T) / T).clamp(0.0, 1.0)
         dom = dom.squeeze(1)
-        c = self._rows.index_select(0, sel.lo * self._n_domains + dom)  # [N, 2n, M+1]; values: [N, n, (y, dy/ds)]
+        c = self._rows.index_select(0, sel.lo * self._n_domains + dom)  # [N, M+1, 2n]; values: [N, n, (y, dy/ds)]
         if self.interpolate:
             c = torch.lerp(c, self._rows.index_select(0, sel.hi * self._n_domains + dom), sel.w[:, None, None])
-        values = torch.bmm(c, (s[:, None] ** self._powers)[:, :, None]).view(len(s), c.shape[1] // 2, 2)
+        powers = [torch.ones_like(s)]
+        for _ in range(c.shape[1] - 1):  # s^j by products: a compiled pow would run per output and power
+            powers.append(powers[-1] * s)
+        values = (c * torch.stack(powers, dim=1)[:, :, None]).sum(1).view(len(s), c.shape[2] // 2, 2)
         return values[..., 0], values[..., 1] / T[:, None], dom
 
     def evaluate(

@@ -10,6 +10,13 @@ from __future__ import annotations
 import torch
 
 
+def small_matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a @ b`` for matrices of a few rows and columns (3×3 rotations, 4×4 outer products), as a broadcast product
+    and a sum. torch.compile fuses it into the kernel around it, where a matmul is an external BLAS call that
+    splits the kernels (its buffers, its call, ~12 µs each for a batch of 64); eager it costs the same."""
+    return (a[..., :, :, None] * b[..., None, :, :]).sum(-2)
+
+
 def rpy_from_matrix(R: torch.Tensor) -> torch.Tensor:
     """[..., 3, 3] rotation → [..., 3] (roll, pitch, yaw), the same formulas as the optimizer's outputs."""
     roll = torch.atan2(R[..., 2, 1], R[..., 2, 2])
@@ -32,7 +39,7 @@ def rpy_rates(rpy: torch.Tensor, omega_world: torch.Tensor) -> torch.Tensor:
 
 def _quadratic_form() -> torch.Tensor:
     """C with R.flatten() = (q qᵀ).flatten() @ C / |q|² for q = (w, x, y, z): every entry of a rotation matrix
-    is a quadratic form of its quaternion, so the conversion is one outer product and one matmul."""
+    is a quadratic form of its quaternion, so the conversion is one outer product and one small product."""
     C = torch.zeros(4, 4, 9, dtype=torch.float64)
     w, x, y, z = range(4)
     entries = {
@@ -58,12 +65,12 @@ _QUAT_TO_MATRIX = _quadratic_form()
 def quat_wxyz_to_matrix(q: torch.Tensor) -> torch.Tensor:
     """MuJoCo's w-first quaternion [..., 4] (any norm > 0) → rotation [..., 3, 3]."""
     outer = (q[..., :, None] * q[..., None, :]).flatten(-2)
-    R = (outer @ _QUAT_TO_MATRIX.to(q.dtype)) / (q * q).sum(-1, keepdim=True)
+    R = small_matmul(outer[..., None, :], _QUAT_TO_MATRIX.to(q.dtype)).squeeze(-2) / (q * q).sum(-1, keepdim=True)
     return R.unflatten(-1, (3, 3))
 
 
 def yaw_rotation(angle: torch.Tensor) -> torch.Tensor:
-    """Rz(angle) [..., 3, 3], to apply to many vectors with one matmul."""
+    """Rz(angle) [..., 3, 3], to apply to many vectors with one product."""
     c, s = torch.cos(angle), torch.sin(angle)
     one, zero = torch.ones_like(c), torch.zeros_like(c)
     return torch.stack((c, -s, zero, s, c, zero, zero, zero, one), dim=-1).unflatten(-1, (3, 3))

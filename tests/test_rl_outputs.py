@@ -157,3 +157,22 @@ def test_state_after_stepping_is_the_state_mujoco_computes_from_scratch(task):
     for name in ("base_rot", "site_pos", "site_rot", "site_vel", "com_pos", "com_vel"):
         assert torch.allclose(getattr(after, name), getattr(again, name), atol=1e-10), name
     assert np.abs(after.qpos[0].numpy() - states.qpos[0, 0]).max() > 1e-3  # it did move
+
+
+def test_rotation_helpers_equal_mujoco_and_torch_matmul():
+    """The compiled step's fusible forms: quaternion → matrix as MuJoCo's mju_quat2Mat (unnormalized input), the
+    broadcast product as torch.matmul for the shapes the env uses (batched, broadcast over a frame axis)."""
+    import mujoco
+
+    from rl_consumer.spatial import quat_wxyz_to_matrix, small_matmul
+
+    gen = torch.Generator().manual_seed(0)
+    q = torch.randn(50, 4, dtype=F64, generator=gen) * 3
+    expected = np.empty((50, 9))
+    for i, qi in enumerate(q.numpy()):
+        mujoco.mju_quat2Mat(expected[i], qi / np.linalg.norm(qi))
+    np.testing.assert_allclose(quat_wxyz_to_matrix(q).reshape(50, 9).numpy(), expected, atol=1e-12)
+    for a_shape, b_shape in [((7, 3, 3), (7, 3, 3)), ((7, 5, 3), (7, 3, 3)), ((7, 2, 2, 3), (7, 1, 3, 3))]:
+        a = torch.randn(a_shape, dtype=F64, generator=gen)
+        b = torch.randn(b_shape, dtype=F64, generator=gen)
+        torch.testing.assert_close(small_matmul(a, b), a @ b, rtol=0, atol=1e-12)
