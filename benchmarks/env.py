@@ -90,7 +90,7 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, comp
                 env.step(actions)  # warm up: compiles the step's graph
             replay.clear()
             no_latch = torch.zeros(n, dtype=torch.bool)
-            env._run(env._retrack, env.backend.state(), no_latch)  # and the after-reset one, outside the timing
+            env._run(env._retrack, env.backend.state(), no_latch, env._noise_draws())  # the after-reset one too
             for _ in range(blocks):
                 spent[0] = t_env = t_raw = 0.0
                 replay.clear()

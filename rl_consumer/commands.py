@@ -41,7 +41,7 @@ class Commands:
     wz: torch.Tensor
     standing: torch.Tensor  # bool
     straight: torch.Tensor  # bool: v_y, ω_z come from the PD layer
-    time_left: torch.Tensor  # s until the next resampling
+    time_left: torch.Tensor  # s until the next resampling, as of the last sync of the env's timers.Countdown
     line_y: torch.Tensor  # the straight line (world y) and heading the PD layer holds
     line_yaw: torch.Tensor
 

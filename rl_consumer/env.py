@@ -30,8 +30,9 @@ from rl_consumer.randomization import next_push_time, push_velocity, sample_para
 from rl_consumer.reference import Reference, TorchGaitLibrary
 from rl_consumer.resets import initial_states
 from rl_consumer.rewards import RewardInputs, finite_difference, reward_terms
-from rl_consumer.spatial import yaw_rotation
+from rl_consumer.spatial import small_matmul, yaw_rotation
 from rl_consumer.task import Task, load_task
+from rl_consumer.timers import Countdown
 
 F64 = torch.float64
 # what torch.compile raises when it cannot build a graph (inductor's C++ compile failing, for one)
@@ -112,7 +113,11 @@ class G1RunEnv(VecEnv):
         self.prev_action = torch.zeros(n, nu, dtype=F64)
         self.V_prev = torch.zeros(n, dtype=F64)
         self.push_time = next_push_time(cfg.randomization, n, self.rng)
-        self.unstable_total = 0
+        self._pushes = Countdown(self.push_time)
+        self._resampling = Countdown(self.commands.time_left)
+        self._unstable_total = torch.zeros((), dtype=torch.long)
+        self._noise_block: torch.Tensor | None = None  # U(0, 1) draws of the actor's noise, many steps at a time
+        self._noise_row = 0
         self.obs_layout: dict[str, list[tuple[str, int]]] | None = None
         # graphs over the full batch (static shapes): the step, and the tracking after resets; the resets
         # themselves (varying row counts, random draws, MuJoCo calls) stay eager. fullgraph: a graph break would
@@ -137,6 +142,11 @@ class G1RunEnv(VecEnv):
         with torch.inference_mode():
             self._episode_length.copy_(value)
 
+    @property
+    def unstable_total(self) -> int:
+        """Environments reset for unstable physics since the env was made."""
+        return int(self._unstable_total)
+
     def get_observations(self) -> TensorDict:
         return self._obs
 
@@ -145,7 +155,8 @@ class G1RunEnv(VecEnv):
         latch = self._reset_envs(torch.arange(self.num_envs))
         state = self.backend.state()
         self.tracking = self._track(state, latch)
-        self._obs = self._with_noise(self._observation(state))
+        critic = self._observation(state)
+        self._obs = self._observations(self._noisy(critic, self._noise_draws()), critic)
         self.V_prev = self.tracking.V
         return self._obs, {}
 
@@ -155,23 +166,20 @@ class G1RunEnv(VecEnv):
         self.action = actions.detach().to("cpu", F64, copy=True)  # resets zero rows of it: never the caller's
         targets = self.default_joints + self.action_scale * self.action
         self.backend.step(targets.numpy())
-        self._episode_length += 1
         if self._count_down_commands():  # new speeds: new gaits to follow
             self.selection = self.reference.select(self.commands.vx)
-        reward, dones, time_outs, log, clean = self._run(self._core, self.backend.raw(), targets)
-        self.unstable_total += int(log["Termination/unstable"])
+        noise = self._noise_draws()
+        reward, dones, time_outs, log, policy, critic = self._run(self._core, self.backend.raw(), targets, noise)
         if not log.pop("_running"):  # no running env: no velocity error to log
             del log["Metrics/vx_error"]
-        log["Termination/unstable_total"] = torch.tensor(float(self.unstable_total))
         ids = torch.nonzero(dones).squeeze(1)
         if len(ids):  # new episodes: their reference and outputs are those of the reset state, V̇ restarts
             latch = self._reset_envs(ids)
-            self.tracking, clean = self._run(self._retrack, self.backend.state(), latch)
+            self.tracking, policy, critic = self._run(self._retrack, self.backend.state(), latch, noise)
         self.V_prev = self.tracking.V
-        obs = self._with_noise(clean)
-        self.prev_action = self.action.clone()
-        self._obs = obs
-        return obs, reward, dones.to(torch.long), {"time_outs": time_outs, "log": log}
+        self.prev_action = self.action  # the next step's action is a new tensor; resets zero rows of both
+        self._obs = self._observations(policy, critic)
+        return self._obs, reward, dones, {"time_outs": time_outs, "log": log}
 
     def close(self) -> None:
         close = getattr(self.backend, "close", None)
@@ -180,12 +188,13 @@ class G1RunEnv(VecEnv):
 
     # ------------------------------------------------------------------------------------------ internals
     def _core(
-        self, raw: RawState, targets: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict, torch.Tensor]:
+        self, raw: RawState, targets: torch.Tensor, noise: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict, torch.Tensor, torch.Tensor]:
         """Everything a policy step computes for the whole batch from the new state, with one shape every step
         (no data-dependent branches), so torch.compile makes it one graph: the state from the backend's copy,
-        steering, clock, tracking, rewards, terminations, the noise-free observation. Returns (reward, dones,
-        time_outs, log, observation)."""
+        episode clock, steering, gait clock, tracking, rewards, terminations, observations (`noise`: the
+        actor's U(0, 1) draws). Returns (reward, dones (long), time_outs, log, actor and critic observation)."""
+        self._episode_length += 1
         state = assemble_state(raw, self.backend.layout)
         self._steer(state)
         latch = self._advance_clock()
@@ -196,19 +205,26 @@ class G1RunEnv(VecEnv):
             fall = fall | state.illegal_contact
         unstable = state.unstable
         time_out = self._episode_length >= self.max_episode_length
+        self._unstable_total += unstable.sum()
         log |= {
             "Termination/fall": fall.float().mean(),
             "Termination/time_out": time_out.float().mean(),
             "Termination/unstable": unstable.float().sum(),
+            "Termination/unstable_total": self._unstable_total.float(),
         }
         reward = torch.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0).to(torch.float32)
-        return reward, fall | unstable | time_out, time_out & ~(fall | unstable), log, self._observation(state)
+        dones = (fall | unstable | time_out).long()
+        critic = self._observation(state)
+        return reward, dones, time_out & ~(fall | unstable), log, self._noisy(critic, noise), critic
 
-    def _retrack(self, state: SimState, latch: torch.Tensor) -> tuple[Tracking, torch.Tensor]:
-        """Tracking and the noise-free observation of every env after some were reset (`latch`: those that take
-        a new stance frame); the others' inputs are unchanged, so are their results."""
+    def _retrack(
+        self, state: SimState, latch: torch.Tensor, noise: torch.Tensor
+    ) -> tuple[Tracking, torch.Tensor, torch.Tensor]:
+        """Tracking and observations of every env after some were reset (`latch`: those that take a new stance
+        frame); the others' inputs are unchanged, so are their results (the same noise draws included)."""
         self.tracking = self._track(state, latch)
-        return self.tracking, self._observation(state)
+        critic = self._observation(state)
+        return self.tracking, self._noisy(critic, noise), critic
 
     def _run(self, step, *args):
         """`step` (:meth:`_core` or :meth:`_retrack`) compiled where the config asks for it; a compiler that
@@ -226,13 +242,12 @@ class G1RunEnv(VecEnv):
 
     def _count_down_commands(self) -> bool:
         """Count the commands down and resample those due; True if any was resampled."""
-        cmd = self.commands
-        cmd.time_left -= self.dt
-        due = cmd.time_left <= 0
-        if not due.any():  # most steps
+        if not self._resampling.tick(self.dt):  # most steps
             return False
-        resample(cmd, self.cfg.commands, torch.nonzero(due).squeeze(1), self.gen, new_episode=False)
-        return True
+        ids = torch.nonzero(self._resampling.due()).squeeze(1)
+        resample(self.commands, self.cfg.commands, ids, self.gen, new_episode=False)
+        self._resampling.rearm()
+        return len(ids) > 0
 
     def _steer(self, state: SimState) -> None:
         """The straight runners' v_y and ω_z from the PD layer (computed for all, taken where it is on)."""
@@ -277,22 +292,38 @@ class G1RunEnv(VecEnv):
         e, e_dot = errors(ref.y, ref.ydot, y, yd, self.layout.is_angle)
         return Tracking(ref, y, yd, clf_value_blocks(e, e_dot, self.clf.blocks), frame)
 
-    def _with_noise(self, clean: torch.Tensor) -> TensorDict:
-        policy = clean[:, : self._noise.shape[0]]  # the actor's terms lead the critic's
-        if self.cfg.observations.noise:
-            policy = obs_terms.add_noise(policy, self._noise, self.gen)
-        return TensorDict({"policy": policy, "critic": clean}, batch_size=[self.num_envs])
+    def _noisy(self, critic: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """The actor's observation: the critic's leading terms with sensor noise (zero where it is off)."""
+        return obs_terms.add_noise(critic[:, : self._noise.shape[0]], self._noise, noise)
+
+    def _observations(self, policy: torch.Tensor, critic: torch.Tensor) -> TensorDict:
+        return TensorDict({"policy": policy, "critic": critic}, batch_size=[self.num_envs])
+
+    def _noise_draws(self) -> torch.Tensor:
+        """This step's U(0, 1) draws for the actor's noise [N, n_actor]: one generator call serves many steps
+        (a call per step costs more after the physics than its draws). Zeros where noise is off."""
+        n_actor = self._noise.shape[0]
+        if not self.cfg.observations.noise:
+            if self._noise_block is None:
+                self._noise_block = torch.full((1, self.num_envs, n_actor), 0.5)  # 2 u - 1 = 0
+            return self._noise_block[0]
+        if self._noise_block is None or self._noise_row == len(self._noise_block):
+            steps = max(1, min(64, 2**20 // (self.num_envs * n_actor)))  # at most ~4 MB of float32
+            draws = self.rng.random((steps, self.num_envs, n_actor), dtype=np.float32)
+            self._noise_block, self._noise_row = torch.from_numpy(draws), 0
+        self._noise_row += 1
+        return self._noise_block[self._noise_row - 1]
 
     def _observation(self, state: SimState) -> torch.Tensor:
         """The critic's observation [N, n_critic], float32, without noise (the actor's is its first columns)."""
         tr, R = self.tracking, state.base_rot
         feet = state.site_vel[:, self.foot_sites].unflatten(-1, (2, 3))  # [N, foot, (angular, linear), 3]
-        feet = (feet @ tr.frame[:, None])[:, :, [1, 0]].flatten(2)  # stance frame, (lin, ang)
+        feet = small_matmul(feet, tr.frame[:, None])[:, :, [1, 0]].flatten(2)  # stance frame, (lin, ang)
         right = tr.ref.right[:, None]
         x = obs_terms.ObsInputs(
             ang_vel_b=state.qvel[:, 3:6],
             gravity_b=-R[:, 2, :],
-            lin_vel_b=(R.transpose(1, 2) @ state.qvel[:, 0:3, None]).squeeze(2),
+            lin_vel_b=(R * state.qvel[:, 0:3, None]).sum(1),  # Rᵀ v
             command=self.commands.as_tensor(),
             joint_pos=state.qpos[:, 7:] - self.default_joints,
             joint_vel=state.qvel[:, 6:],
@@ -356,7 +387,9 @@ class G1RunEnv(VecEnv):
         (those not started on a stored reference state, which brings its own reference point)."""
         cfg, n = self.cfg, len(ids)
         ids_np = ids.numpy()
+        self._resampling.sync()  # the time left of the others, before these get new commands and times
         resample(self.commands, cfg.commands, ids, self.gen, new_episode=True)
+        self._resampling.rearm()
         self.selection = self.reference.select(self.commands.vx)
         if cfg.randomization.enabled:
             params = sample_params(cfg.randomization, n, self.num_actions, self.rng)
@@ -381,10 +414,10 @@ class G1RunEnv(VecEnv):
         return latch
 
     def _push(self) -> None:
-        if not self.cfg.randomization.enabled:
+        if not self.cfg.randomization.enabled or not self._pushes.tick(self.dt):  # most steps: none due
             return
-        self.push_time -= self.dt
-        due = np.flatnonzero(self.push_time <= 0)
+        due = np.flatnonzero(self._pushes.due())
         if len(due):
             self.backend.add_base_velocity(due, push_velocity(self.cfg.randomization, len(due), self.rng))
             self.push_time[due] = next_push_time(self.cfg.randomization, len(due), self.rng)
+        self._pushes.rearm()

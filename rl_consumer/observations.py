@@ -75,9 +75,10 @@ def noise_scale(layout: list[tuple[str, int]], cfg: ObservationConfig) -> torch.
     return torch.cat(scale).to(torch.float32)
 
 
-def add_noise(obs: torch.Tensor, scale: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
-    """obs + U(-scale, scale), one draw for the whole batch."""
-    return obs + scale * (2 * torch.rand(obs.shape, generator=gen) - 1)
+def add_noise(obs: torch.Tensor, scale: torch.Tensor, uniform: torch.Tensor) -> torch.Tensor:
+    """obs + U(-scale, scale), from draws `uniform` ~ U(0, 1) of obs's shape (drawn outside, so that this runs
+    inside the env's compiled step)."""
+    return obs + scale * (2 * uniform - 1)
 
 
 def concat(terms: dict[str, torch.Tensor]) -> torch.Tensor:

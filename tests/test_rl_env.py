@@ -21,6 +21,7 @@ from rl_consumer.commands import straight_running
 from rl_consumer.config import CommandConfig, EnvConfig, StraightRunningConfig
 from rl_consumer.env import G1RunEnv
 from rl_consumer.synthetic import cached_synthetic_library
+from rl_consumer.timers import Countdown
 
 N = 4
 
@@ -347,3 +348,32 @@ def test_observation_layout_names_the_columns(env):
     n_actor = obs["policy"].shape[1]
     noisy = (obs["policy"] - critic[:, :n_actor]).abs().amax(0)
     assert noisy[columns["command"]].max() == 0 and noisy[columns["joint_vel"]].max() > 0
+
+
+def test_countdown_expires_like_a_count_down_every_step():
+    """The env's lazy countdown (one float per step) finds the same environments due at the same steps as
+    subtracting Δt from every environment each step, through rearming and rewrites in between (resets)."""
+    rng = np.random.default_rng(0)
+    left = rng.uniform(0.05, 0.5, 16)
+    per_step = left.copy()
+    countdown = Countdown(left)
+    expiries = idle = 0
+    for step in range(400):
+        per_step -= 0.02
+        expected = np.flatnonzero(per_step <= 0)
+        if countdown.tick(0.02):
+            due = np.flatnonzero(countdown.due())
+            per_step[due] = left[due] = rng.uniform(0.05, 0.5, len(due))
+            countdown.rearm()
+        else:  # nothing due: nothing touched
+            due = np.array([], dtype=np.int64)
+            idle += 1
+        assert due.tolist() == expected.tolist(), step
+        expiries += len(due)
+        if step % 37 == 0:  # a reset rewrites some environments' times, after taking off the elapsed time
+            countdown.sync()
+            np.testing.assert_allclose(left, per_step, atol=1e-12)
+            ids = rng.choice(16, 3, replace=False)
+            per_step[ids] = left[ids] = rng.uniform(0.05, 0.5, 3)
+            countdown.rearm()
+    assert expiries > 100 and idle > 100  # both paths taken
