@@ -301,11 +301,12 @@ class G1RunEnv(VecEnv):
 
     def _noise_draws(self) -> torch.Tensor:
         """This step's U(0, 1) draws for the actor's noise [N, n_actor]: one generator call serves many steps
-        (a call per step costs more after the physics than its draws). Zeros where noise is off."""
+        (a call per step costs more after the physics than its draws). Where noise is off, one fixed block of
+        0.5 (2 u - 1 = 0, and the scale is zero anyway): nothing drawn."""
         n_actor = self._noise.shape[0]
         if not self.cfg.observations.noise:
             if self._noise_block is None:
-                self._noise_block = torch.full((1, self.num_envs, n_actor), 0.5)  # 2 u - 1 = 0
+                self._noise_block = torch.full((1, self.num_envs, n_actor), 0.5)
             return self._noise_block[0]
         if self._noise_block is None or self._noise_row == len(self._noise_block):
             steps = max(1, min(64, 2**20 // (self.num_envs * n_actor)))  # at most ~4 MB of float32
