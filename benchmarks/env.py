@@ -3,15 +3,17 @@
 For 1, 16, 64 and 128 environments: `env.step` (physics + state read + reference, outputs, CLF rewards, observations,
 resets; under inference mode, as rsl-rl's runner calls it) beside a twin MuJoCo batch of the same model, the same
 per-environment parameters and the same threads, stepped with nothing but `mj_step` (decimation 4, 200 Hz: one
-`Batch.step(nstep=4)` call, no outputs bound). Blocks alternate between the two; the raw block replays, step by step,
-the states the env block went through (the batch's state rows, copied in untimed), so both simulate the same
-contacts under the same machine load. Each env block is divided by the raw block that follows it, and the block with
-the median ratio is reported. Overhead = env time / raw time - 1 (target ≤ 25%); "read" is the backend's share beyond
-mj_step (the new state's kinematics and sensors, copying them out), "torch" the rest (reference, outputs, rewards,
-observations, resets). Two regimes: episodes never end (steady state), and falls end them (zero actions: the robots
-fall within a second, so the env pays for resets, randomization draws and reset-state evaluation every step). The
-env's own work per step hardly depends on the batch size, so its share falls as the batch grows: one environment is
-all overhead, a training batch much less.
+`Batch.step(nstep=4)` call, no outputs bound). Every env step is followed by the twin replaying it (the batch's state
+rows before the step and its controls, copied in untimed), so both simulate the same contacts under the same machine
+load: on a shared machine the speed drifts by tens of percent within a second, which alternating blocks of many steps
+each did not cancel. The twin's step runs right after the env's (its caches then as cold as they are after any other
+work; measured ~2% slower than back to back). Steps are summed in blocks, each block's env time is divided by its raw
+time, and the block with the median ratio is reported. Overhead = env time / raw time - 1 (target ≤ 25%); "read" is
+the backend's share beyond mj_step (the new state's kinematics and sensors, copying them out), "torch" the rest
+(reference, outputs, rewards, observations, resets). Two regimes: episodes never end (steady state), and falls end
+them (zero actions: the robots fall within a second, so the env pays for resets, randomization draws and reset-state
+evaluation every step). The env's own work per step hardly depends on the batch size, so its share falls as the batch
+grows: one environment is all overhead, a training batch much less.
 
 Links collide as fitted capsules, as in training; `--body-collision meshes` runs the model with the link meshes
 (a 34 MB model, its physics ~1.5x slower).
@@ -88,30 +90,29 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, comp
         with torch.inference_mode():
             for _ in range(3):
                 env.step(actions)  # warm up: compiles the step's graph
-            replay.clear()
             no_latch = torch.zeros(n, dtype=torch.bool)
             env._run(env._retrack, env.backend.state(), no_latch, env._noise_draws())  # the after-reset one too
             for _ in range(blocks):
                 spent[0] = t_env = t_raw = 0.0
-                replay.clear()
                 for _ in range(steps):
+                    replay.clear()
                     t0 = time.perf_counter()
                     env.step(actions)
                     t_env += time.perf_counter() - t0
-                env_times.append(t_env)
-                physics_times.append(spent[0])
-                sync_params(env, twin)  # blocks with falls: parameters of the envs reset in the block
-                for states, ctrl in replay:  # integration state (warmstart included) and the step's controls
-                    twin.state[:] = states
+                    ((states, ctrl),) = replay
+                    if falls:
+                        sync_params(env, twin)  # the parameters of the envs this step reset
+                    twin.state[:] = states  # integration state (warmstart included) and the step's controls
                     twin.ctrl[:] = ctrl
                     t0 = time.perf_counter()
                     twin.step(nstep=decimation)
                     t_raw += time.perf_counter() - t0
+                env_times.append(t_env)
                 raw_times.append(t_raw)
+                physics_times.append(spent[0])
     finally:
         env.close()
-    # each env block is compared with the raw block right after it (the machine's load drifts between blocks);
-    # the block with the median ratio is reported
+    # the block with the median ratio is reported (a block's ratio can still catch a burst of load on one side)
     ratios = [e / r for e, r in zip(env_times, raw_times, strict=True)]
     median = sorted(range(blocks), key=ratios.__getitem__)[blocks // 2]
     t_env, t_raw, t_backend = env_times[median], raw_times[median], physics_times[median]
