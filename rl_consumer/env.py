@@ -101,6 +101,7 @@ class G1RunEnv(VecEnv):
         self.tau_limit = torch.tensor(robot.effort_limit, dtype=F64)
         self.default_joints = torch.tensor(t.default_joint_pos, dtype=F64)
         self.action_scale = torch.tensor(t.action_scale, dtype=F64)
+        self._default_np, self._scale_np = self.default_joints.numpy(), self.action_scale.numpy()
         self.kp = torch.tensor(t.gains.kp, dtype=F64).repeat(n, 1)
         self.kd = torch.tensor(t.gains.kd, dtype=F64).repeat(n, 1)
         self.commands = Commands.zeros(n)
@@ -116,7 +117,7 @@ class G1RunEnv(VecEnv):
         self._pushes = Countdown(self.push_time)
         self._resampling = Countdown(self.commands.time_left)
         self._unstable_total = torch.zeros((), dtype=torch.long)
-        self._noise_block: torch.Tensor | None = None  # U(0, 1) draws of the actor's noise, many steps at a time
+        self._noise_block: tuple[torch.Tensor, ...] = ()  # U(0, 1) draws of the actor's noise, a step each
         self._noise_row = 0
         self.obs_layout: dict[str, list[tuple[str, int]]] | None = None
         # graphs over the full batch (static shapes): the step, and the tracking after resets; the resets
@@ -125,7 +126,10 @@ class G1RunEnv(VecEnv):
         self._compiled = {}
         if cfg.sim.compile:
             try:
-                self._compiled = {f.__name__: torch.compile(f, dynamic=False, fullgraph=True)
+                # size_asserts: the graph's wrapper checks every input's sizes and strides, which its guards
+                # already did (~60 calls per step)
+                self._compiled = {f.__name__: torch.compile(f, dynamic=False, fullgraph=True,
+                                                            options={"size_asserts": False})
                                   for f in (self._core, self._retrack)}  # fmt: skip
             except RuntimeError as err:  # torch.compile unsupported here (a Python version, say)
                 warnings.warn(f"torch.compile is unavailable, the env runs eagerly: {err}", stacklevel=2)
@@ -163,18 +167,22 @@ class G1RunEnv(VecEnv):
     @torch.inference_mode()
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         self._push()
-        self.action = actions.detach().to("cpu", F64, copy=True)  # resets zero rows of it: never the caller's
-        targets = self.default_joints + self.action_scale * self.action
-        self.backend.step(targets.numpy())
+        # the joint targets in numpy, the action's float64 copy inside the graph: after the physics every eager
+        # torch call costs several times what it costs warm, and the targets are needed before it
+        actions = actions.detach().to("cpu")
+        targets = self._default_np + self._scale_np * actions.numpy()
+        self.backend.step(targets)
         if self._count_down_commands():  # new speeds: new gaits to follow
             self.selection = self.reference.select(self.commands.vx)
         noise = self._noise_draws()
-        reward, dones, time_outs, log, policy, critic = self._run(self._core, self.backend.raw(), targets, noise)
-        if not log.pop("_running"):  # no running env: no velocity error to log
+        reward, dones, time_outs, log, policy, critic = self._run(
+            self._core, self.backend.raw(), actions, torch.from_numpy(targets), noise
+        )
+        if not log.pop("_running").numpy():  # no running env: no velocity error to log
             del log["Metrics/vx_error"]
-        ids = torch.nonzero(dones).squeeze(1)
-        if len(ids):  # new episodes: their reference and outputs are those of the reset state, V̇ restarts
-            latch = self._reset_envs(ids)
+        ended = np.flatnonzero(dones.numpy())
+        if len(ended):  # new episodes: their reference and outputs are those of the reset state, V̇ restarts
+            latch = self._reset_envs(torch.from_numpy(ended))
             self.tracking, policy, critic = self._run(self._retrack, self.backend.state(), latch, noise)
         self.V_prev = self.tracking.V
         self.prev_action = self.action  # the next step's action is a new tensor; resets zero rows of both
@@ -188,12 +196,14 @@ class G1RunEnv(VecEnv):
 
     # ------------------------------------------------------------------------------------------ internals
     def _core(
-        self, raw: RawState, targets: torch.Tensor, noise: torch.Tensor
+        self, raw: RawState, actions: torch.Tensor, targets: torch.Tensor, noise: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict, torch.Tensor, torch.Tensor]:
         """Everything a policy step computes for the whole batch from the new state, with one shape every step
         (no data-dependent branches), so torch.compile makes it one graph: the state from the backend's copy,
-        episode clock, steering, gait clock, tracking, rewards, terminations, observations (`noise`: the
-        actor's U(0, 1) draws). Returns (reward, dones (long), time_outs, log, actor and critic observation)."""
+        episode clock, steering, gait clock, tracking, rewards, terminations, observations (`targets`: the
+        joint targets the physics held, `noise`: the actor's U(0, 1) draws). Returns (reward, dones (long),
+        time_outs, log, actor and critic observation)."""
+        self.action = actions.to(F64)  # a new tensor (resets zero rows of it): never the caller's
         self._episode_length += 1
         state = assemble_state(raw, self.backend.layout)
         self._steer(state)
@@ -305,13 +315,13 @@ class G1RunEnv(VecEnv):
         0.5 (2 u - 1 = 0, and the scale is zero anyway): nothing drawn."""
         n_actor = self._noise.shape[0]
         if not self.cfg.observations.noise:
-            if self._noise_block is None:
-                self._noise_block = torch.full((1, self.num_envs, n_actor), 0.5)
+            if not self._noise_block:
+                self._noise_block = (torch.full((self.num_envs, n_actor), 0.5),)
             return self._noise_block[0]
-        if self._noise_block is None or self._noise_row == len(self._noise_block):
+        if self._noise_row == len(self._noise_block):
             steps = max(1, min(64, 2**20 // (self.num_envs * n_actor)))  # at most ~4 MB of float32
             draws = self.rng.random((steps, self.num_envs, n_actor), dtype=np.float32)
-            self._noise_block, self._noise_row = torch.from_numpy(draws), 0
+            self._noise_block, self._noise_row = torch.from_numpy(draws).unbind(), 0
         self._noise_row += 1
         return self._noise_block[self._noise_row - 1]
 
