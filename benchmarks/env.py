@@ -18,8 +18,9 @@ grows: one environment is all overhead, a training batch much less.
 Links collide as fitted capsules, as in training; `--body-collision meshes` runs the model with the link meshes
 (a 34 MB model, its physics ~1.5x slower).
 
-By default the env's tensor work runs as torch.compile graphs, as in training (the first environment of each size
-compiles them, outside the timing); `--eager` times it without.
+By default the env's tensor work runs as graphs compiled ahead of time, as in training (`rl_consumer.aot`: the first
+environment of each size compiles them, or loads them from the cache, outside the timing); `--eager` times it
+without.
 
     python benchmarks/env.py [--envs 1 16 64 128] [--steps 50] [--blocks 5] [--library PATH] [--body-collision K]
                              [--eager]
@@ -91,7 +92,7 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, comp
             for _ in range(3):
                 env.step(actions)  # warm up: compiles the step's graph
             no_latch = torch.zeros(n, dtype=torch.bool)
-            env._run(env._retrack, env.backend.state(), no_latch, env._noise_draws())  # the after-reset one too
+            env._run(env._retrack, env.backend.raw(), no_latch, env._noise_draws())  # the after-reset one too
             for _ in range(blocks):
                 spent[0] = t_env = t_raw = 0.0
                 for _ in range(steps):
@@ -133,11 +134,9 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per core)")
     p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
     p.add_argument("--body-collision", default="capsules", choices=BODY_COLLISION, help="link collision geometry")
-    p.add_argument("--eager", action="store_true", help="the env's tensor work without torch.compile")
+    p.add_argument("--eager", action="store_true", help="the env's tensor work run eagerly (not compiled)")
     a = p.parse_args()
     torch.set_num_threads(1)
-    # one compiled graph per batch size and regime, of the same two functions: more than dynamo keeps by default
-    torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 4 * len(a.envs))
     library = Path(a.library) if a.library else DEFAULT_LIBRARY
     if not library.is_file():
         library = cached_synthetic_library(Path(tempfile.gettempdir()))

@@ -107,7 +107,7 @@ def main() -> None:
     p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
     p.add_argument("--out", default=str(REPO_ROOT / "benchmarks" / "out" / "train_cpu"))
     p.add_argument("--no-clf-decay", action="store_true")
-    p.add_argument("--no-compile", action="store_true", help="the env's tensor work without torch.compile")
+    p.add_argument("--no-compile", action="store_true", help="the env's tensor work run eagerly (not compiled)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     library = Path(a.library) if a.library else DEFAULT_LIBRARY

@@ -16,11 +16,10 @@ import numpy as np
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
-from torch._dynamo.exc import BackendCompilerFailed, Unsupported
-from torch._inductor.exc import InductorError
 
 from rl_consumer import g1
 from rl_consumer import observations as obs_terms
+from rl_consumer.aot import CompiledStep
 from rl_consumer.backend import MujocoCpuBackend, PhysicsBackend, RawState, SimState, assemble_state
 from rl_consumer.clf import build_clf, clf_value_blocks, errors
 from rl_consumer.commands import Commands, resample, straight_running
@@ -35,8 +34,16 @@ from rl_consumer.task import Task, load_task
 from rl_consumer.timers import Countdown
 
 F64 = torch.float64
-# what torch.compile raises when it cannot build a graph (inductor's C++ compile failing, for one)
-COMPILER_ERRORS = (BackendCompilerFailed, InductorError, Unsupported)
+# What the step's graphs read that changes between steps (attributes of the env): the inputs of their compiled
+# form, assigned again from its outputs where a graph writes them. Every other tensor they read stays fixed for
+# the env's life and is compiled into them (see rl_consumer.aot): a new per-step tensor read by a graph goes here.
+STEP_STATE = (
+    "phase", "was_standing", "p_ref", "heading", "_episode_length", "_unstable_total", "V_prev", "action",
+    "prev_action", "kp", "kd",
+    "commands.vx", "commands.vy", "commands.wz", "commands.standing", "commands.straight", "commands.line_y",
+    "commands.line_yaw",
+    "selection.lo", "selection.hi", "selection.w", "selection.durations", "selection.step_duration", "selection.ends",
+)  # fmt: skip
 
 
 @dataclass
@@ -120,19 +127,11 @@ class G1RunEnv(VecEnv):
         self._noise_block: tuple[torch.Tensor, ...] = ()  # U(0, 1) draws of the actor's noise, a step each
         self._noise_row = 0
         self.obs_layout: dict[str, list[tuple[str, int]]] | None = None
-        # graphs over the full batch (static shapes): the step, and the tracking after resets; the resets
-        # themselves (varying row counts, random draws, MuJoCo calls) stay eager. fullgraph: a graph break would
-        # split a graph into pieces run one after another, so a failure could come after side effects
-        self._compiled = {}
-        if cfg.sim.compile:
-            try:
-                # size_asserts: the graph's wrapper checks every input's sizes and strides, which its guards
-                # already did (~60 calls per step)
-                self._compiled = {f.__name__: torch.compile(f, dynamic=False, fullgraph=True,
-                                                            options={"size_asserts": False})
-                                  for f in (self._core, self._retrack)}  # fmt: skip
-            except RuntimeError as err:  # torch.compile unsupported here (a Python version, say)
-                warnings.warn(f"torch.compile is unavailable, the env runs eagerly: {err}", stacklevel=2)
+        # graphs over the full batch (static shapes), compiled ahead of time at their first call: the step, and
+        # the tracking after resets; the resets themselves (varying row counts, random draws, MuJoCo calls) stay
+        # eager
+        self._compiled: dict[str, CompiledStep] = {}
+        self._compile = cfg.sim.compile
         self.reset()
 
     # ------------------------------------------------------------------------------------------ VecEnv
@@ -183,7 +182,7 @@ class G1RunEnv(VecEnv):
         ended = np.flatnonzero(dones.numpy())
         if len(ended):  # new episodes: their reference and outputs are those of the reset state, V̇ restarts
             latch = self._reset_envs(torch.from_numpy(ended))
-            self.tracking, policy, critic = self._run(self._retrack, self.backend.state(), latch, noise)
+            policy, critic = self._run(self._retrack, self.backend.raw(), latch, noise)
         self.V_prev = self.tracking.V
         self.prev_action = self.action  # the next step's action is a new tensor; resets zero rows of both
         self._obs = self._observations(policy, critic)
@@ -199,7 +198,7 @@ class G1RunEnv(VecEnv):
         self, raw: RawState, actions: torch.Tensor, targets: torch.Tensor, noise: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict, torch.Tensor, torch.Tensor]:
         """Everything a policy step computes for the whole batch from the new state, with one shape every step
-        (no data-dependent branches), so torch.compile makes it one graph: the state from the backend's copy,
+        (no data-dependent branches), so that it compiles to one graph: the state from the backend's copy,
         episode clock, steering, gait clock, tracking, rewards, terminations, observations (`targets`: the
         joint targets the physics held, `noise`: the actor's U(0, 1) draws). Returns (reward, dones (long),
         time_outs, log, actor and critic observation)."""
@@ -227,28 +226,33 @@ class G1RunEnv(VecEnv):
         critic = self._observation(state)
         return reward, dones, time_out & ~(fall | unstable), log, self._noisy(critic, noise), critic
 
-    def _retrack(
-        self, state: SimState, latch: torch.Tensor, noise: torch.Tensor
-    ) -> tuple[Tracking, torch.Tensor, torch.Tensor]:
-        """Tracking and observations of every env after some were reset (`latch`: those that take a new stance
-        frame); the others' inputs are unchanged, so are their results (the same noise draws included)."""
+    def _retrack(self, raw: RawState, latch: torch.Tensor, noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Tracking (kept as `self.tracking`) and observations of every env after some were reset (`latch`: those
+        that take a new stance frame); the others' inputs are unchanged, so are their results (the same noise
+        draws included)."""
+        state = assemble_state(raw, self.backend.layout)
         self.tracking = self._track(state, latch)
         critic = self._observation(state)
-        return self.tracking, self._noisy(critic, noise), critic
+        return self._noisy(critic, noise), critic
 
     def _run(self, step, *args):
-        """`step` (:meth:`_core` or :meth:`_retrack`) compiled where the config asks for it; a compiler that
-        fails (no C++ toolchain, say) is reported once and the env goes on with the same code run eagerly (the
-        failure comes before the graph runs, so nothing is half-updated)."""
+        """`step` (:meth:`_core` or :meth:`_retrack`) compiled where the config asks for it, at its first call.
+        A compile that fails (no C++ toolchain, say) is reported once and the env goes on with the same code run
+        eagerly: compiling comes before anything runs, so nothing is half-updated."""
+        if not self._compile:
+            return step(*args)
         compiled = self._compiled.get(step.__name__)
-        if compiled is not None:
+        if compiled is None:
             try:
-                return compiled(*args)
-            except COMPILER_ERRORS as err:
-                reason = str(err).splitlines()[0]
-                warnings.warn(f"torch.compile of the env's step failed, running it eagerly: {reason}", stacklevel=3)
+                compiled = CompiledStep(self, step, STEP_STATE, args, f"{step.__name__}_{self.num_envs}")
+            except Exception as err:  # whatever stops the compile, training goes on eagerly
+                reason = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
+                warnings.warn(f"compiling the env's step failed, running it eagerly: {reason}", stacklevel=3)
+                self._compile = False
                 self._compiled.clear()
-        return step(*args)
+                return step(*args)
+            self._compiled[step.__name__] = compiled
+        return compiled(*args)
 
     def _count_down_commands(self) -> bool:
         """Count the commands down and resample those due; True if any was resampled."""

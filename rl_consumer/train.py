@@ -35,7 +35,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-clf-decay", action="store_true", help="tracking-only reward (the paper's ablation)")
     p.add_argument("--no-randomization", action="store_true")
-    p.add_argument("--no-compile", action="store_true", help="run the env's tensor work eagerly (no torch.compile)")
+    p.add_argument("--no-compile", action="store_true", help="run the env's tensor work eagerly (not compiled)")
     p.add_argument("--interpolate", action="store_true", help="interpolate gaits instead of the nearest one")
     p.add_argument("--hidden-dims", type=int, nargs="+", default=list(d.policy.hidden_dims))
     return p.parse_args(argv)

@@ -98,7 +98,7 @@ def test_time_out_resets_and_is_flagged(library):
 
 
 def test_compiled_step_equals_the_eager_step(library):
-    """torch.compile turns the step's tensor work into one graph (and the tracking after resets into another):
+    """The step's tensor work compiled ahead of time into one graph (and the tracking after resets into another):
     the same observations, rewards, dones, time-outs and logs as eager execution, through falls and resets."""
     envs = [G1RunEnv(_config(library, sim__compile=compiled)) for compiled in (False, True)]
     gen = torch.Generator().manual_seed(2)
@@ -117,7 +117,7 @@ def test_compiled_step_equals_the_eager_step(library):
                 assert float(value) == pytest.approx(float(extras_c["log"][key]), abs=1e-9), key
             resets += int(dones.sum())
         assert resets >= N  # the comparison went through resets
-        assert envs[1]._compiled  # and the compiled graphs were used, not a fallback
+        assert set(envs[1]._compiled) == {"_core", "_retrack"}  # the compiled graphs were used, not a fallback
     finally:
         for env in envs:
             env.close()
