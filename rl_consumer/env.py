@@ -61,9 +61,9 @@ class G1RunEnv(VecEnv):
     """Batched G1 running with CLF rewards from a gait library; see the module text for one step."""
 
     # Every tensor the env keeps is made and updated under inference mode, where rsl-rl's rollout steps it anyway:
-    # the env never needs autograd, and its compiled graphs then always see one kind of tensor (a tensor made
-    # outside inference mode fails their guards once it is replaced by one made inside, a recompilation each).
-    # A buffer rsl-rl assigns from outside (episode_length_buf) is copied into the env's own tensor for that reason.
+    # the env never needs autograd, and one kind of tensor throughout means no in-place update ever meets the
+    # other kind (torch refuses to update an inference tensor in place outside inference mode). A buffer rsl-rl
+    # assigns from outside (episode_length_buf) is copied into the env's own tensor for that reason.
     @torch.inference_mode()
     def __init__(self, cfg: EnvConfig, task: Task | None = None, backend: PhysicsBackend | None = None) -> None:
         self.cfg = cfg

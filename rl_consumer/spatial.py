@@ -12,7 +12,7 @@ import torch
 
 def small_matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``a @ b`` for matrices of a few rows and columns (3×3 rotations, 4×4 outer products), as a broadcast product
-    and a sum. torch.compile fuses it into the kernel around it, where a matmul is an external BLAS call that
+    and a sum. The compiler (inductor) fuses it into the kernel around it, where a matmul is an external BLAS call that
     splits the kernels (its buffers, its call, ~12 µs each for a batch of 64); eager it costs the same."""
     return (a[..., :, :, None] * b[..., None, :, :]).sum(-2)
 
