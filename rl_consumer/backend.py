@@ -69,9 +69,9 @@ class PhysicsParams:
 
 @dataclass
 class RawState:
-    """What a backend copies out of its engine after a step, as tensors over its own buffers (valid until the
-    next step, reset or push). :func:`assemble_state` turns it into a :class:`SimState`: pure torch, so the env's
-    compiled step does that inside its graph."""
+    """What a backend reads out of its engine after a step, as tensors over the engine's buffers or its own
+    (valid until the next step, reset or push). :func:`assemble_state` turns it into a :class:`SimState`: pure
+    torch, so the env's compiled step does that inside its graph."""
 
     qpos: torch.Tensor  # [N, nq]
     qvel: torch.Tensor  # [N, nv]
@@ -225,13 +225,13 @@ class MujocoCpuBackend:
         self._qpos_rows, self._qvel_rows, self._ctrl_rows = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self._sensor_rows, self._force_rows = b.bind("sensordata"), b.bind("actuator_force")
         n = num_envs
-        self._qpos, self._qvel = np.zeros((n, model.nq)), np.zeros((n, model.nv))
-        self._sensors, self._force = np.zeros((n, model.nsensordata)), np.zeros((n, model.nu))
         self._flagged = np.zeros(n, dtype=bool)
         self._failed = np.zeros(n, dtype=bool)
         self._warnings = np.zeros(n, dtype=np.int64)
+        # the raw state is the batch's rows themselves (no copy per step): what a step, reset or push leaves there
         t = torch.from_numpy
-        self._raw = RawState(t(self._qpos), t(self._qvel), t(self._sensors), t(self._force), t(self._flagged))
+        self._raw = RawState(t(self._qpos_rows), t(self._qvel_rows), t(self._sensor_rows), t(self._force_rows),
+                             t(self._flagged))  # fmt: skip
         self._state: SimState | None = None
 
     # ------------------------------------------------------------------------------------------ interface
@@ -309,11 +309,9 @@ class MujocoCpuBackend:
             self._failed[err.ids] = True
 
     def _read(self, env_ids: np.ndarray | None = None) -> None:
-        """Copy the state out of the batch's rows (only rows `env_ids` where only those changed)."""
+        """After a call: which simulations diverged (`env_ids`: the ones called, None for all); the raw state's
+        tensors are views of the batch's rows, already current."""
         self._state = None
-        rows = slice(None) if env_ids is None else env_ids
-        self._qpos[rows], self._qvel[rows] = self._qpos_rows[rows], self._qvel_rows[rows]
-        self._sensors[rows], self._force[rows] = self._sensor_rows[rows], self._force_rows[rows]
         count = self.batch.warning[:, _BAD, 1].sum(1)  # MuJoCo resets a diverging state, counts a warning
         self._flagged[:] = (count > self._warnings) | self._failed
         self._warnings = count

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from rl_consumer.config import CommandConfig, StraightRunningConfig
@@ -55,30 +56,28 @@ class Commands:
         return torch.stack((self.vx, self.vy, self.wz), dim=1)
 
 
-def _uniform(lo: float, hi: float, n: int, gen: torch.Generator, dtype: torch.dtype) -> torch.Tensor:
-    return lo + (hi - lo) * torch.rand(n, generator=gen, dtype=dtype)
+def resample(cmd: Commands, cfg: CommandConfig, ids: np.ndarray, rng: np.random.Generator, new_episode: bool) -> None:
+    """Draw new commands for envs `ids`; a new episode also redraws whether the PD layer is in the loop.
 
-
-def resample(cmd: Commands, cfg: CommandConfig, ids: torch.Tensor, gen: torch.Generator, new_episode: bool) -> None:
-    """Draw new commands for envs `ids`; a new episode also redraws whether the PD layer is in the loop."""
+    In numpy on views of the command tensors (the writes land in them): a resampling comes every few steps at
+    64 envs, and its dozen small draws and writes cost ~10x less than as torch operations."""
     n = len(ids)
     if n == 0:
         return
-    dt = cmd.vx.dtype
-    cmd.vx[ids] = _uniform(*cfg.vx_range, n, gen, dt)
-    lateral = torch.rand(n, generator=gen) < cfg.lateral_probability
-    yaw = torch.rand(n, generator=gen) < cfg.yaw_probability
-    cmd.vy[ids] = torch.where(lateral, _uniform(*cfg.vy_range, n, gen, dt), torch.zeros(n, dtype=dt))
-    cmd.wz[ids] = torch.where(yaw, _uniform(*cfg.wz_range, n, gen, dt), torch.zeros(n, dtype=dt))
-    standing = torch.rand(n, generator=gen) < cfg.standing_fraction
-    cmd.standing[ids] = standing
+    vx, vy, wz = cmd.vx.numpy(), cmd.vy.numpy(), cmd.wz.numpy()
+    vx[ids] = rng.uniform(*cfg.vx_range, n)
+    lateral = rng.random(n) < cfg.lateral_probability
+    yaw = rng.random(n) < cfg.yaw_probability
+    vy[ids] = np.where(lateral, rng.uniform(*cfg.vy_range, n), 0.0)
+    wz[ids] = np.where(yaw, rng.uniform(*cfg.wz_range, n), 0.0)
+    standing = rng.random(n) < cfg.standing_fraction
+    cmd.standing.numpy()[ids] = standing
     if new_episode:
-        cmd.straight[ids] = torch.rand(n, generator=gen) < cfg.straight_running_fraction
-    for field in (cmd.vx, cmd.vy, cmd.wz):
-        field[ids] = torch.where(standing, torch.zeros(n, dtype=dt), field[ids])
+        cmd.straight.numpy()[ids] = rng.random(n) < cfg.straight_running_fraction
+    for field in (vx, vy, wz):
+        field[ids] = np.where(standing, 0.0, field[ids])
     if cfg.fixed_vx:
-        fixed = torch.tensor(cfg.fixed_vx, dtype=dt)
-        cmd.vx[ids] = fixed[ids % len(fixed)]
-        cmd.standing[ids] = False
-        cmd.vy[ids], cmd.wz[ids] = 0.0, 0.0  # the PD layer, where it is on, still steers
-    cmd.time_left[ids] = _uniform(*cfg.resample_interval_s, n, gen, dt)
+        vx[ids] = np.asarray(cfg.fixed_vx)[ids % len(cfg.fixed_vx)]
+        cmd.standing.numpy()[ids] = False
+        vy[ids], wz[ids] = 0.0, 0.0  # the PD layer, where it is on, still steers
+    cmd.time_left.numpy()[ids] = rng.uniform(*cfg.resample_interval_s, n)

@@ -98,7 +98,6 @@ class G1RunEnv(VecEnv):
         )
         names, kinds = self.layout.names, self.layout.kinds
         self.clf = build_clf(names, kinds, cfg.rewards.clf)
-        self.gen = torch.Generator().manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         n, nu = self.num_envs, self.num_actions
         robot = t.robot
@@ -122,7 +121,7 @@ class G1RunEnv(VecEnv):
         self.V_prev = torch.zeros(n, dtype=F64)
         self.push_time = next_push_time(cfg.randomization, n, self.rng)
         self._pushes = Countdown(self.push_time)
-        self._resampling = Countdown(self.commands.time_left)
+        self._resampling = Countdown(self.commands.time_left.numpy())  # a view: numpy's operations cost less
         self._unstable_total = torch.zeros((), dtype=torch.long)
         self._noise_block: tuple[torch.Tensor, ...] = ()  # U(0, 1) draws of the actor's noise, a step each
         self._noise_row = 0
@@ -258,8 +257,8 @@ class G1RunEnv(VecEnv):
         """Count the commands down and resample those due; True if any was resampled."""
         if not self._resampling.tick(self.dt):  # most steps
             return False
-        ids = torch.nonzero(self._resampling.due()).squeeze(1)
-        resample(self.commands, self.cfg.commands, ids, self.gen, new_episode=False)
+        ids = np.flatnonzero(self._resampling.due())
+        resample(self.commands, self.cfg.commands, ids, self.rng, new_episode=False)
         self._resampling.rearm()
         return len(ids) > 0
 
@@ -403,7 +402,7 @@ class G1RunEnv(VecEnv):
         cfg, n = self.cfg, len(ids)
         ids_np = ids.numpy()
         self._resampling.sync()  # the time left of the others, before these get new commands and times
-        resample(self.commands, cfg.commands, ids, self.gen, new_episode=True)
+        resample(self.commands, cfg.commands, ids_np, self.rng, new_episode=True)
         self._resampling.rearm()
         self.selection = self.reference.select(self.commands.vx)
         if cfg.randomization.enabled:

@@ -102,7 +102,7 @@ def test_compiled_step_equals_the_eager_step(library):
     the same observations, rewards, dones, time-outs and logs as eager execution, through falls and resets."""
     envs = [G1RunEnv(_config(library, sim__compile=compiled)) for compiled in (False, True)]
     gen = torch.Generator().manual_seed(2)
-    actions = [2.0 * torch.randn(N, envs[0].num_actions, generator=gen) for _ in range(40)]
+    actions = [2.0 * torch.randn(N, envs[0].num_actions, generator=gen) for _ in range(60)]
     try:
         with torch.inference_mode():
             runs = [[env.step(a) for a in actions] for env in envs]
