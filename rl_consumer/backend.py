@@ -225,13 +225,14 @@ class MujocoCpuBackend:
         self._qpos_rows, self._qvel_rows, self._ctrl_rows = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self._sensor_rows, self._force_rows = b.bind("sensordata"), b.bind("actuator_force")
         n = num_envs
+        self._sensors, self._force = np.zeros((n, model.nsensordata)), np.zeros((n, model.nu))
         self._flagged = np.zeros(n, dtype=bool)
         self._failed = np.zeros(n, dtype=bool)
         self._warnings = np.zeros(n, dtype=np.int64)
-        # the raw state is the batch's rows themselves (no copy per step): what a step, reset or push leaves there
+        # positions and velocities are read from the batch's state rows themselves (no copy per step); its output
+        # rows are read-only (torch has no read-only tensors), so sensors and forces are copied out
         t = torch.from_numpy
-        self._raw = RawState(t(self._qpos_rows), t(self._qvel_rows), t(self._sensor_rows), t(self._force_rows),
-                             t(self._flagged))  # fmt: skip
+        self._raw = RawState(t(self._qpos_rows), t(self._qvel_rows), t(self._sensors), t(self._force), t(self._flagged))
         self._state: SimState | None = None
 
     # ------------------------------------------------------------------------------------------ interface
@@ -309,9 +310,11 @@ class MujocoCpuBackend:
             self._failed[err.ids] = True
 
     def _read(self, env_ids: np.ndarray | None = None) -> None:
-        """After a call: which simulations diverged (`env_ids`: the ones called, None for all); the raw state's
-        tensors are views of the batch's rows, already current."""
+        """After a call (on simulations `env_ids`, None for all): copy out their sensors and forces (positions and
+        velocities are views, already current) and find which diverged."""
         self._state = None
+        rows = slice(None) if env_ids is None else env_ids
+        self._sensors[rows], self._force[rows] = self._sensor_rows[rows], self._force_rows[rows]
         count = self.batch.warning[:, _BAD, 1].sum(1)  # MuJoCo resets a diverging state, counts a warning
         self._flagged[:] = (count > self._warnings) | self._failed
         self._warnings = count
