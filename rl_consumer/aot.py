@@ -23,6 +23,7 @@ import hashlib
 import operator
 import os
 import tempfile
+import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -133,8 +134,8 @@ class CompiledStep:
         assigns, and the structure of what it returns, are recorded for the calls. The owner is restored after."""
         owner, state = self.owner, self.state
         setters = [_attr_path(p) for p in state]
-        saved = [(holder(owner) if holder else owner, name) for holder, name in setters]
-        saved = [(obj, name, getattr(obj, name)) for obj, name in saved]
+        holders = [(holder(owner) if holder else owner, name) for holder, name in setters]
+        saved = [(obj, name, getattr(obj, name)) for obj, name in holders]
         saved_all = dict(vars(owner))
         n_state = len(state)
 
@@ -186,11 +187,14 @@ def _compile(program: torch.export.ExportedProgram, name: str) -> Path:
         directory.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{name}-", suffix=".pt2", dir=directory)
         os.close(fd)
+        print(f"compiling {name} ahead of time (about a minute; kept in {directory})", flush=True)
+        start = time.perf_counter()
         try:
             with warnings.catch_warnings():  # torch's own deprecation notices while packaging
                 warnings.simplefilter("ignore", FutureWarning)
                 torch._inductor.aoti_compile_and_package(program, package_path=tmp)
             os.replace(tmp, path)
+            print(f"compiled {name} in {time.perf_counter() - start:.0f} s", flush=True)
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
