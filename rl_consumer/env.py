@@ -201,7 +201,7 @@ class G1RunEnv(VecEnv):
         episode clock, steering, gait clock, tracking, rewards, terminations, observations (`targets`: the
         joint targets the physics held, `noise`: the actor's U(0, 1) draws). Returns (reward, dones (long),
         time_outs, log, actor and critic observation)."""
-        self.action = actions.to(F64)  # a new tensor (resets zero rows of it): never the caller's
+        self.action = actions.to(F64, copy=True)  # resets zero rows of it: never the caller's tensor
         self._episode_length += 1
         state = assemble_state(raw, self.backend.layout)
         self._steer(state)

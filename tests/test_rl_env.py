@@ -88,9 +88,11 @@ def test_time_out_resets_and_is_flagged(library):
         for _ in range(steps - 1):
             _, _, dones, extras = env.step(torch.zeros(N, env.num_actions))
             assert not dones.any() and not extras["time_outs"].any()
-        obs, _, dones, extras = env.step(torch.ones(N, env.num_actions))
+        actions = torch.ones(N, env.num_actions, dtype=torch.float64)  # the env's own dtype: no conversion
+        obs, _, dones, extras = env.step(actions)
         assert dones.all() and extras["time_outs"].all()
         assert (env.episode_length_buf == 0).all()
+        assert (actions == 1).all()  # the reset zeroed the env's copy of the action, not the caller's tensor
         prev_action = obs["policy"][:, -31:-2]  # the observation is the reset one: no previous action
         assert prev_action.abs().max() == 0
     finally:
