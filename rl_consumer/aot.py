@@ -18,7 +18,6 @@ library checks each call: ``AOTI_RUNTIME_CHECK_INPUTS``, set here unless the use
 from __future__ import annotations
 
 import dataclasses
-import getpass
 import hashlib
 import operator
 import os
@@ -30,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch._inductor.runtime import cache_dir_utils
 
 # the generated libraries check every input's dtype, sizes and strides against the compiled ones (a few ns each)
 # when this is set: a tensor that changed layout raises instead of being read wrongly
@@ -39,14 +39,7 @@ os.environ.setdefault("AOTI_RUNTIME_CHECK_INPUTS", "1")
 def cache_directory() -> Path:
     """Where compiled steps are kept: beside inductor's own cache (``TORCHINDUCTOR_CACHE_DIR`` or its default),
     so that one setting moves or clears both."""
-    root = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
-    if not root:
-        try:
-            user = getpass.getuser()
-        except (KeyError, OSError):  # no name for this uid (containers)
-            user = str(os.getuid())
-        root = os.path.join(tempfile.gettempdir(), f"torchinductor_{user}")
-    return Path(root) / "rl_consumer_aot"
+    return Path(cache_dir_utils.cache_dir()) / "rl_consumer_aot"
 
 
 def _attr_path(path: str) -> tuple[Callable[[Any], Any] | None, str]:
@@ -95,7 +88,7 @@ class Structure:
         node = cls._children(example)
         if node is None:
             return next
-        parts = [cls._builder(c) for c in cls._children(example)[1]]
+        parts = [cls._builder(c) for c in node[1]]
         if isinstance(example, dict):
             keys = list(example)
             return lambda it: {k: part(it) for k, part in zip(keys, parts, strict=True)}
