@@ -65,6 +65,25 @@ class LateralSpacingSpec:
 
 
 @dataclass(frozen=True)
+class TouchdownSpec:
+    """How a landing contact may arrive, in the world frame, at the last node before its impact.
+
+    Every point of the landing body counts: a point contact's point; a patch's four corners and the origin of the
+    joint that carries it (the ankle), so a foot cannot bring its sole in slowly while it pitches into the ground.
+    Runners land with the swing leg retracted, the foot nearly at rest over the ground; without these bounds an
+    optimizer uses the plastic impact as a free brake (a foot arriving at several m/s), which soft contact in a
+    simulator cannot reproduce."""
+
+    max_horizontal_speed: float | None = None  # m/s, the horizontal speed of every point
+    vertical_speed: tuple[float, float] | None = None  # m/s, [lower, upper] of every point's vertical velocity
+    max_angular_speed: float | None = None  # rad/s, the landing body's angular speed (patches)
+
+    @property
+    def active(self) -> bool:
+        return any(v is not None for v in (self.max_horizontal_speed, self.vertical_speed, self.max_angular_speed))
+
+
+@dataclass(frozen=True)
 class ProblemConfig:
     file: Path
     name: str
@@ -82,6 +101,7 @@ class ProblemConfig:
     output_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     joint_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)  # tighter than the robot's limits
     lateral_spacing: LateralSpacingSpec | None = None
+    touchdown: TouchdownSpec = field(default_factory=TouchdownSpec)
     output_path: Path | None = None
     integrator: str = "trapezoidal"
     warm_start: str = "primal"  # or "multipliers": continuation passes the neighbour's multipliers, IPOPT warm
@@ -226,6 +246,35 @@ def _relaxed_intervals(root: Section, system: HybridSystem, cold_start: str) -> 
     return out
 
 
+def _touchdown(root: Section, system: HybridSystem) -> TouchdownSpec:
+    if "touchdown" not in root:
+        return TouchdownSpec()
+    if not any(t.guard is not None and t.guard.kind is GuardKind.TOUCHDOWN for t in system.transitions):
+        raise root.error("touchdown", "no domain of this problem exits through a touchdown guard")
+    sec = root.section("touchdown")
+    sec.reject_unknown({"max_horizontal_speed", "vertical_speed", "max_angular_speed"})
+    horizontal = sec.get("max_horizontal_speed", float, None)
+    if horizontal is not None and not horizontal > 0:
+        raise sec.error("max_horizontal_speed", f"a speed: expected > 0 m/s, got {horizontal}")
+    vertical = None
+    if "vertical_speed" in sec:
+        lo, hi = sec.floats("vertical_speed", 2)
+        if not lo <= hi:
+            raise sec.error("vertical_speed", f"expected [lower, upper] with lower <= upper, got [{lo}, {hi}]")
+        if lo > 0:
+            raise sec.error("vertical_speed", f"a landing foot moves down or not at all: lower {lo} must be <= 0")
+        vertical = (lo, hi)
+    angular = sec.get("max_angular_speed", float, None)
+    if angular is not None and not angular > 0:
+        raise sec.error("max_angular_speed", f"an angular speed: expected > 0 rad/s, got {angular}")
+    spec = TouchdownSpec(horizontal, vertical, angular)
+    if not spec.active:
+        raise root.error(
+            "touchdown", "expected at least one of max_horizontal_speed, vertical_speed, max_angular_speed"
+        )
+    return spec
+
+
 def _standing_file(root: Section, path: Path) -> Path | None:
     value = root.get("standing", str, None)
     if value is None:
@@ -265,6 +314,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "output_bounds",
             "joint_bounds",
             "lateral_spacing",
+            "touchdown",
             "standing",
             "integrator",
             "cold_start",
@@ -372,6 +422,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         output_bounds=output_bounds,
         joint_bounds=joint_bounds,
         lateral_spacing=spacing,
+        touchdown=_touchdown(root, system),
         output_path=(path.parent / output).resolve() if output else None,
         standing_file=_standing_file(root, path),
         integrator=_choice(root, "integrator", INTEGRATORS),

@@ -17,6 +17,7 @@ from hybridopt.bezier import bezier_eval
 from hybridopt.config import ProblemConfig, load_problem
 from hybridopt.gaitlib import Gait, GaitLibrary
 from hybridopt.hybrid import plastic_impact_velocity
+from hybridopt.landing import landings, peak_normal_force_bw
 from hybridopt.measured_outputs import measure_outputs, reference_points
 from hybridopt.model.robot import Robot, load_robot
 
@@ -186,6 +187,7 @@ def check_gait(
             check.failures.append(f"{', '.join(robot.joint_names[j] for j in pinned)} on the limit through {name}")
 
     _check_periodicity(robot, problem, g, check, tol)
+    _check_landing(robot, problem, g, check)
     _check_outputs(robot, problem, g, check, tol, held)
     _check_flight(robot, problem, g, check, tol, held)
     return check
@@ -230,6 +232,29 @@ def _check_periodicity(robot: Robot, problem: ProblemConfig, g, check: GaitCheck
     speed_error = abs(g.step_length / g.step_duration - g.speed)
     if speed_error > 1e-6:
         check.failures.append(f"average speed off by {speed_error:.2e} m/s")
+
+
+def _check_landing(robot: Robot, problem: ProblemConfig, g, check: GaitCheck) -> None:
+    """How each touchdown lands (:mod:`hybridopt.landing`), held to the problem's ``touchdown`` bounds if it has
+    them: the fastest point of the landing body, the COM speed the impact takes, the peak normal force."""
+    check.metrics["peak_force_bw"] = peak_normal_force_bw(robot, g)
+    spec, slack = problem.touchdown, 1e-6
+    for landing in landings(robot, problem, g):
+        name = landing.contact
+        check.metrics["touchdown_speed"] = max(check.metrics.get("touchdown_speed", 0.0), landing.speed)
+        check.metrics["impact_com_dv"] = max(check.metrics.get("impact_com_dv", 0.0), landing.com_speed_lost)
+        if spec.max_horizontal_speed is not None and landing.horizontal_speed > spec.max_horizontal_speed + slack:
+            check.failures.append(
+                f"{name} lands at {landing.horizontal_speed:.3f} m/s horizontally > {spec.max_horizontal_speed:g}"
+            )
+        if spec.vertical_speed is not None:
+            (lo, hi), (vz_lo, vz_hi) = spec.vertical_speed, landing.vertical_range
+            if vz_lo < lo - slack or vz_hi > hi + slack:
+                check.failures.append(
+                    f"{name} lands at vertical speeds [{vz_lo:.3f}, {vz_hi:.3f}] outside [{lo:g}, {hi:g}]"
+                )
+        if spec.max_angular_speed is not None and landing.spin > spec.max_angular_speed + slack:
+            check.failures.append(f"{name} lands spinning at {landing.spin:.2f} rad/s > {spec.max_angular_speed:g}")
 
 
 def _check_outputs(robot: Robot, problem: ProblemConfig, g, check: GaitCheck, tol: Tolerances, held) -> None:
@@ -388,6 +413,9 @@ COLUMNS = [
     ("flight_time", "flight", "{:6.3f}"),
     ("flight_min_height", "fl clear", "{:8.4f}"),
     ("flight_com_velocity_error", "ballist", "{:7.1e}"),
+    ("touchdown_speed", "land v", "{:6.2f}"),
+    ("impact_com_dv", "COM Δv", "{:6.2f}"),
+    ("peak_force_bw", "peak BW", "{:7.2f}"),
 ]
 
 

@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from hybridopt.bezier import bezier_fit
+from hybridopt.config import TouchdownSpec
 from hybridopt.hybrid import plastic_impact_velocity
 from hybridopt.solve.mesh import resample, with_intervals
 from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -235,7 +236,9 @@ def relaxed_solution(
     began = time.perf_counter()
     # held to ``period`` or not at all: with a free period the relaxed NLP has no period row (one row, even an
     # inactive one, changes the rounding of a start that hard problems are sensitive to)
-    config = dataclasses.replace(tr.config, period="free" if period is None else period)
+    # and without the touchdown bounds: like the curves, they shape a motion the stage has yet to find, and the
+    # full problem started from a stage that had them did not converge in its iteration cap on the G1
+    config = dataclasses.replace(tr.config, period="free" if period is None else period, touchdown=TouchdownSpec())
     # on the problem's mesh, or on the coarser one the problem asks for (``relaxed_intervals``), whose solution is
     # carried onto the problem's mesh afterwards
     coarse = config.relaxed_intervals if coarse_mesh else {}

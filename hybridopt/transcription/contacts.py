@@ -87,6 +87,22 @@ class ContactModel:
             return placement.p[2]
         return ca.vertcat(*[placement.act_point(ca.DM(c))[2] for c in self.contact.corners])
 
+    def landing_points(self) -> list[np.ndarray]:
+        """The points of the landing body whose velocity a touchdown bound limits, in the contact frame: a point
+        contact's point; a patch's four corners and the origin of the joint that carries it (a foot's ankle), so
+        that a sole cannot arrive slowly at its centre while it pitches or yaws into the ground."""
+        if not self.patch:
+            return [np.zeros(3)]
+        frame = self.robot.model.frames[self.contact.frame_id]
+        return [*(np.asarray(c, float) for c in self.contact.corners), frame.placement.inverse().translation.copy()]
+
+    def landing_velocities(self, sym: SymbolicDynamics, kin: Kinematics) -> tuple[list[ca.SX], ca.SX]:
+        """World-frame linear velocities of :meth:`landing_points` and the body's world angular velocity."""
+        twist = sym.frame_velocity(kin, self.frame, Reference.LOCAL_WORLD_ALIGNED)
+        rotation = sym.frame_placement(kin, self.frame).R
+        linear, angular = twist[0:3], twist[3:6]
+        return [linear + sp.cross(angular, rotation @ ca.DM(p)) for p in self.landing_points()], angular
+
     # ------------------------------------------------------------------------------------- wrench
     def full_wrench(self, lam: ca.SX) -> ca.SX:
         parts = [ca.SX(0)] * 6

@@ -11,6 +11,8 @@ Per domain and node: q, v, a, τ and the wrench λ of every held contact. Constr
 - ``friction[c]``, ``center_of_pressure[c]``, ``torsional_friction[c]``; the normal force ≥ 0 is a bound;
 - ``outputs`` / ``output_rates``: y(q_k) = B(α_d, s_k) at every node, ẏ = B'(α_d, 0)/T_d at the domain start
   only (rates elsewhere would over-constrain the collocated joints);
+- ``touchdown_speed[c]``, ``touchdown_vertical_speed[c]``, ``touchdown_spin[c]`` (with a ``touchdown`` section):
+  how the landing contact arrives at its guard node, every point of it (see :meth:`_touchdown_velocity`);
 - ``guard[...]``, ``continuity``, ``impact``, ``impact_velocity``, ``periodicity``: the transitions, with the
   plastic impact M(v⁺ − v⁻) = J_cᵀΛ, J_c v⁺ = 0 through an impulse variable Λ, and x₀ = Mirror(Δ(x_N)) − L·eₓ;
 - ``speed``: step length L = speed · Σ T_d, with the speed an NLP parameter so one build serves a library;
@@ -469,6 +471,7 @@ class GaitTranscription:
                 m = self.contact_models[guard.contact]
                 kin = sym.kinematics(q_end)
                 nlp.constrain(f"guard[touchdown {guard.contact}]", label, m.touchdown_residual(sym, kin))
+                self._touchdown_velocity(label, m, q_end, v_end)
             if guard is not None and guard.kind is GuardKind.LIFTOFF:
                 m = self.contact_models[guard.contact]
                 nlp.constrain(f"guard[liftoff {guard.contact}]", label, dv.LAM[guard.contact][m.normal_index, -1])
@@ -494,6 +497,28 @@ class GaitTranscription:
             else:
                 nlp.constrain("continuity", f"{label}.q", nxt.Q[:, 0] - q_end)
                 nlp.constrain("continuity", f"{label}.v", nxt.V[:, 0] - v_next)
+
+    def _touchdown_velocity(self, label: str, m: ContactModel, q: ca.SX, v_minus: ca.SX) -> None:
+        """The problem's ``touchdown`` bounds on how the landing body arrives, just before its impact: every
+        landing point's horizontal speed and vertical velocity (world frame), and the body's angular speed.
+        Squared norms, so the rows stay smooth where a velocity passes through zero."""
+        spec = self.config.touchdown
+        if not spec.active:
+            return
+        points, angular = m.landing_velocities(self.robot.symbolic, self.robot.symbolic.kinematics(q, v_minus))
+        if spec.max_horizontal_speed is not None:
+            horizontal = ca.vertcat(*[p[0] ** 2 + p[1] ** 2 for p in points])
+            self.nlp.constrain(
+                f"touchdown_speed[{m.name}]", label, horizontal, lb=-np.inf, ub=spec.max_horizontal_speed**2
+            )
+        if spec.vertical_speed is not None:
+            lo, hi = spec.vertical_speed
+            vertical = ca.vertcat(*[p[2] for p in points])
+            self.nlp.constrain(f"touchdown_vertical_speed[{m.name}]", label, vertical, lb=lo, ub=hi)
+        if spec.max_angular_speed is not None:
+            self.nlp.constrain(
+                f"touchdown_spin[{m.name}]", label, ca.dot(angular, angular), lb=-np.inf, ub=spec.max_angular_speed**2
+            )
 
     def _impact(self, i: int, dv: DomainVariables, landing: tuple[str, ...], last_node) -> ca.SX:
         """M(q)(v⁺ − v⁻) = Σ J_cᵀΛ_c and J_c v⁺ = 0 for the landing contacts; returns v⁺."""

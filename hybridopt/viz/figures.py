@@ -4,7 +4,8 @@ and a notebook shows them with ``display(fig)``).
 ``gait_figure``: every virtual-constraint output as stored at the nodes (markers) against its Bézier curve, drawn
 per domain in that domain's own phase; joint torques as a fraction of their limits; normal contact force and the
 friction margin of each held contact; domains shaded (single support, flight, double support). ``library_figure``:
-how step length, domain durations, flight time, peak torque, cost and solve time vary with speed. Each line
+how step length, domain durations, flight time, peak torque, cost, solve time and the landing (the touchdown speed
+of the landing foot, the COM speed the impact takes, the peak normal force) vary with speed. Each line
 carries a ``gid`` (``nodes:<output>``, ``bezier:<output>:<domain>``, ...) so tests can read back what was plotted.
 """
 
@@ -23,6 +24,7 @@ from matplotlib.patches import Patch
 
 from hybridopt.bezier import bezier_eval
 from hybridopt.gaitlib import Gait
+from hybridopt.landing import landings, peak_normal_force_bw
 from hybridopt.viz.context import LibraryContext
 
 DOMAIN_COLORS = {0: "#f6d8ae", 1: "#d6e6f5", 2: "#d8efd3"}  # by number of held contacts: flight, single, double
@@ -183,15 +185,21 @@ def library_rows(ctx: LibraryContext) -> dict[str, np.ndarray]:
     }
     for d, name in enumerate(gaits[0].domains):
         rows[f"T_{name}"] = np.array([g.domain_durations[d] for g in gaits])
+    arrivals = [landings(ctx.robot, ctx.problem, g) for g in gaits]
+    if all(arrivals):
+        rows["touchdown_speed"] = np.array([max(a.speed for a in arrival) for arrival in arrivals])
+        rows["impact_com_dv"] = np.array([max(a.com_speed_lost for a in arrival) for arrival in arrivals])
+    rows["peak_force_bw"] = np.array([peak_normal_force_bw(ctx.robot, g) for g in gaits])
     return rows
 
 
 def library_figure(ctx: LibraryContext) -> Figure:
-    """Six panels against speed; every line's gid is its key in :func:`library_rows`."""
+    """Nine panels against speed: the gait's shape, its effort and solve, and how it lands; every line's gid is its
+    key in :func:`library_rows`."""
     rows = library_rows(ctx)
     v = rows["speed"]
-    fig = Figure(figsize=(12, 6.2), layout="constrained")
-    ax = fig.subplots(2, 3).ravel()
+    fig = Figure(figsize=(12, 9), layout="constrained")
+    ax = fig.subplots(3, 3).ravel()
 
     def line(a: Axes, key: str, label: str | None = None, style: str = "o-") -> None:
         a.plot(v, rows[key], style, ms=4, gid=key, label=label)
@@ -214,6 +222,22 @@ def library_figure(ctx: LibraryContext) -> Figure:
     ax[5].set_title("solve time [s] (iterations right)")
     twin = ax[5].twinx()
     twin.plot(v, rows["iterations"], "x:", color="C1", gid="iterations")
+    spec = ctx.problem.touchdown
+    if "touchdown_speed" in rows:
+        line(ax[6], "touchdown_speed")
+        if spec.max_horizontal_speed is not None and spec.vertical_speed is not None:
+            bound = float(np.hypot(spec.max_horizontal_speed, max(abs(b) for b in spec.vertical_speed)))
+            ax[6].axhline(bound, color="k", ls="--", lw=0.8, label="bound")
+        ax[6].set_title("landing foot's fastest point at touchdown [m/s]")
+        line(ax[7], "impact_com_dv")
+        ax[7].set_title("COM speed lost in the impact [m/s]")
+        for a in ax[6:8]:  # from zero: a bound that binds would otherwise show as noise about its value
+            a.set_ylim(0.0, 1.25 * max(a.get_ylim()[1], 1e-3))
+    else:
+        ax[6].set_visible(False)
+        ax[7].set_visible(False)
+    line(ax[8], "peak_force_bw")
+    ax[8].set_title("peak normal force [body weights]")
     for a in ax:
         a.set_xlabel("speed [m/s]")
         a.grid(alpha=0.3)

@@ -107,6 +107,10 @@ joint_bounds:
   left_knee_joint: [0.2, 2.8]
   right_knee_joint: [0.2, 2.8]
 lateral_spacing: {contact: right_foot, min: 0.12, side: left}
+# land like a runner: the swing leg retracts before touchdown, so every point of the landing foot (sole corners and
+# ankle) arrives slowly over the ground and the plastic impact takes little from the body; without these bounds the
+# foot hit the ground swinging forward at two to three times the body's speed
+touchdown: {max_horizontal_speed: 0.5, vertical_speed: [-0.5, 0.0], max_angular_speed: 3.0}
 # posture and rates regularize the wrists and other near-free joints; the price on joint accelerations (rad/s²)
 # keeps the light arms from whipping: without it the 3.0 m/s gait's wrists reached 2361 rad/s² and 99% of their
 # speed limit (torques are priced in N m, so the 5 N m wrists' effort cost next to nothing); with it the arms stay

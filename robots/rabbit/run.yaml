@@ -28,6 +28,9 @@ outputs:
 integrator: trapezoidal
 friction: pyramid
 clearance: {contact: right_foot, min_height: 0.05}
+# the swing leg retracts before touchdown: the landing foot arrives slowly over the ground (without this bound it
+# hit at 5-6 m/s and the impact took 0.7 m/s from the body at every step)
+touchdown: {max_horizontal_speed: 0.5, vertical_speed: [-0.5, 0.0]}
 costs: {torque: 1.0}
 speeds: [1.2, 1.4, 1.6, 1.8, 2.0]
 guess:
