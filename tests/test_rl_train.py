@@ -92,8 +92,8 @@ def test_onnx_matches_torch_on_random_observations(run_dir, tmp_path):
 
 
 @pytest.mark.skipif(
-    "DISPLAY" not in os.environ and ctypes.util.find_library("OSMesa") is None,
-    reason="headless offscreen rendering needs OSMesa (Debian: libosmesa6)",
+    "DISPLAY" not in os.environ and ctypes.util.find_library("OSMesa") is None and not os.environ.get("HYBRIDOPT_CI"),
+    reason="headless offscreen rendering needs OSMesa (Debian: libosmesa6; .ci/run installs it, and in CI this runs)",
 )
 def test_play_cli_writes_a_video(run_dir, tmp_path):
     video = tmp_path / "run.gif"
