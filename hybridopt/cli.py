@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from hybridopt.errors import HybridoptError
+from hybridopt.interrupts import EXIT_INTERRUPTED, EXIT_TERMINATED, Terminated, signals_as_exceptions
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
@@ -25,7 +27,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
 def _cmd_solve(args: argparse.Namespace) -> int:
     from hybridopt.solve.library import solve_problem
 
-    solve_problem(args.config, output=args.output, speeds=args.speeds, start_from=args.start_from)
+    solve_problem(args.config, output=args.output, speeds=args.speeds, start_from=args.start_from, replace=args.replace)
     return 0
 
 
@@ -94,7 +96,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     gait = ctx.select(args.speed, args.gait)
     playback = build_playback(ctx.robot, gait, steps=args.steps, fps=args.fps)
     print(f"{gait.name}: {gait.speed:.3f} m/s, {args.steps} steps of {gait.step_duration:.3f} s")
-    with GaitViewer(ctx.robot) as viewer:
+    with GaitViewer(ctx.robot, host=args.host, serve=not args.html) as viewer:  # a page needs no server
         if args.html:
             Path(args.html).write_text(viewer.html(playback), encoding="utf-8")
             print(f"wrote {args.html}")
@@ -134,6 +136,34 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    """A count (argparse type): a check over zero samples would pass without checking anything."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    value = _positive_float(text)
+    if value >= 1:
+        raise argparse.ArgumentTypeError(f"expected a number between 0 and 1 (exclusive), got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hybridopt", description="Hybrid-system trajectory optimization of gaits.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -144,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(and the MuJoCo twin) against Pinocchio at random states. Exit code 1 if a check fails.",
     )
     model.add_argument("robot", help="path to a robot.yaml, e.g. robots/g1/robot.yaml")
-    model.add_argument("--samples", type=int, default=20, help="number of random states (default 20)")
+    model.add_argument("--samples", type=_positive_int, default=20, help="number of random states (default 20)")
     model.set_defaults(func=_cmd_model)
 
     solve = sub.add_parser(
@@ -155,7 +185,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     solve.add_argument("config", help="problem file, e.g. robots/rabbit/walk.yaml")
     solve.add_argument("-o", "--output", help="output .h5 (default: the problem file's 'output')")
-    solve.add_argument("--speeds", type=float, nargs="+", help="solve these speeds (m/s) instead of the file's list")
+    solve.add_argument(
+        "--speeds",
+        type=float,
+        nargs="+",
+        help="solve these speeds (m/s, positive, distinct) instead of the file's list; an existing output keeps "
+        "its other gaits (see --replace)",
+    )
+    solve.add_argument(
+        "--replace",
+        action="store_true",
+        help="with --speeds: the output holds the new gaits only, instead of the existing file's gaits with the new "
+        "ones merged in",
+    )
     solve.add_argument(
         "--start-from",
         metavar="LIBRARY.h5",
@@ -175,7 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     diagnose.add_argument("config", help="problem file the library was solved with, e.g. robots/g1/run.yaml")
     diagnose.add_argument("library", help="gait-library .h5 file of that problem")
     diagnose.add_argument("--speed", type=float, help="the gait nearest this speed (default: the first speed)")
-    diagnose.add_argument("--tol", type=float, default=1e-6, help="relative singular-value threshold (default 1e-6)")
+    diagnose.add_argument(
+        "--tol", type=_fraction, default=1e-6, help="relative singular-value threshold, in (0, 1) (default 1e-6)"
+    )
     diagnose.set_defaults(func=_cmd_diagnose)
 
     inspect = sub.add_parser(
@@ -209,9 +253,15 @@ def build_parser() -> argparse.ArgumentParser:
     pick = view.add_mutually_exclusive_group()
     pick.add_argument("--speed", type=float, help="the gait nearest this speed (m/s; default: the middle gait)")
     pick.add_argument("--gait", help="the gait of this name (see hybridopt inspect)")
-    view.add_argument("--steps", type=int, default=2, help="steps to play (default 2: one gait period)")
-    view.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
-    view.add_argument("--html", metavar="OUT.html", help="write a self-contained page and exit")
+    view.add_argument("--steps", type=_positive_int, default=2, help="steps to play (default 2: one gait period)")
+    view.add_argument("--fps", type=_positive_float, default=30.0, help="frames per second (default 30)")
+    view.add_argument("--html", metavar="OUT.html", help="write a self-contained page and exit (no server)")
+    view.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address the live viewer's web page listens on (default 127.0.0.1, this machine only; 0.0.0.0: every "
+        "interface, so that other machines can watch)",
+    )
     view.add_argument("--robot", help="robot.yaml (default: robots/<robot>/robot.yaml)")
     view.set_defaults(func=_cmd_view)
 
@@ -229,7 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     pick.add_argument("--gait", help="only the gait of this name")
     pick.add_argument("--library", dest="library_figure", action="store_true", help="the library figure")
     plot.add_argument("-o", "--output", required=True, help="OUT.png or OUT.pdf")
-    plot.add_argument("--dpi", type=int, default=100, help="PNG resolution (default 100)")
+    plot.add_argument("--dpi", type=_positive_int, default=100, help="PNG resolution (default 100)")
     plot.add_argument("--robot", help="robot.yaml (default: robots/<robot>/robot.yaml)")
     plot.set_defaults(func=_cmd_plot)
 
@@ -250,9 +300,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; its exit code: 0, 1 (a check failed), 2 (an error, one named line), 130 (SIGINT) or 143
+    (SIGTERM): a stop request unwinds the command, so nothing half-done is left (workers, temporary files)."""
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with signals_as_exceptions():
+            return args.func(args)
+    except KeyboardInterrupt:
+        print(f"hybridopt {args.command}: interrupted (SIGINT); stopped", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Terminated:
+        print(f"hybridopt {args.command}: terminated (SIGTERM); stopped", file=sys.stderr)
+        return EXIT_TERMINATED
     except (HybridoptError, FileNotFoundError, ValueError) as exc:
         print(f"hybridopt: error: {exc}", file=sys.stderr)
         return 2

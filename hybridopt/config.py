@@ -391,8 +391,10 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
     if any(w < 0 for w in costs.values()):
         raise costs_sec.error("", "cost weights must be non-negative")
     speeds = tuple(root.floats("speeds"))
-    if not speeds:
-        raise root.error("speeds", "at least one speed is required")
+    from hybridopt.speeds import speeds_problem  # here: this block is the speeds' validation, kept in one place
+
+    if (speeds_wrong := speeds_problem(speeds, standing=not system.mirror)) is not None:
+        raise root.error("speeds", speeds_wrong)
     solver = root.section("solver", {})
     solver.reject_unknown({"ipopt"})
     output = root.get("output", str, None)

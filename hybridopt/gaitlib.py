@@ -2,6 +2,10 @@
 
 The layout is a contract between the optimizer, `verify` and the RL consumer (see library/README.md).
 Only numpy and h5py are imported, so anyone can read a library without CasADi or pinocchio.
+
+Writers take an advisory lock on ``OUTPUT.lock`` (:func:`library_lock`): a second writer of the same file fails at
+once with a message naming the first instead of silently replacing its work. Reading a damaged file is a
+:class:`GaitLibraryError` whatever part of it is damaged.
 """
 
 from __future__ import annotations
@@ -10,7 +14,12 @@ import contextlib
 import itertools
 import math
 import os
+import re
+import shlex
+import socket
+import sys
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -21,6 +30,11 @@ import numpy as np
 
 from hybridopt.bezier import bezier_derivative_eval, bezier_eval
 from hybridopt.errors import HybridoptError  # pure stdlib: keeps the numpy + h5py-only boundary
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: writes are still atomic, but not locked
+    fcntl = None  # type: ignore[assignment]
 
 SCHEMA = "hybridopt.gaitlib"
 SCHEMA_VERSION = 1
@@ -65,6 +79,17 @@ _HEADER_ATTRS = (
 
 class GaitLibraryError(HybridoptError, ValueError):
     """A file that is not a readable gait library of this schema and version (the message names the file)."""
+
+
+class LibraryWriteError(HybridoptError, OSError):
+    """A library cannot be written at this path: a directory, a missing or read-only directory, or a file that
+    another process is writing now (the message names it)."""
+
+
+# Exceptions that reading a damaged file raises from inside h5py (a failed read is an OSError, a damaged object
+# header can leave an object of the wrong kind, an attribute without a value, a string that is not UTF-8): each
+# becomes a GaitLibraryError naming the file
+_READ_ERRORS = (OSError, KeyError, ValueError, TypeError, AttributeError, IndexError, RuntimeError)
 
 
 # ----------------------------------------------------------------------------- data classes
@@ -258,6 +283,103 @@ def _write_gait(group: h5py.Group, g: GaitData) -> None:
             group.create_dataset(key, data=arr)
 
 
+# ----------------------------------------------------------------------------- output: checks, lock, leftovers
+def check_output_path(path: str | os.PathLike[str]) -> Path:
+    """``path`` as a place a library can be written (:class:`LibraryWriteError` if it cannot): not a directory,
+    in an existing directory. Whether that directory is writable shows when the lock file is made
+    (:func:`library_lock`), before any work."""
+    path = Path(path)
+    if path.is_dir():
+        raise LibraryWriteError(f"{path}: is a directory; give the library's file name, e.g. {path / 'gaits.h5'}")
+    if not path.parent.is_dir():
+        raise LibraryWriteError(f"{path}: directory {path.parent} does not exist")
+    return path
+
+
+def lock_path(path: str | os.PathLike[str]) -> Path:
+    path = Path(path)
+    return path.with_name(path.name + ".lock")
+
+
+# locks this process holds: lock file -> [descriptor, depth] (a writer inside a solve that holds the lock)
+_HELD: dict[str, list[int]] = {}
+
+
+@contextlib.contextmanager
+def library_lock(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Hold the advisory lock (``flock``) on ``OUTPUT.lock`` for the block; re-entrant within this process.
+
+    Another process that holds it is named in the :class:`LibraryWriteError` raised at once (what it runs,
+    since when): two writers of one output would otherwise each replace the other's file. The lock file says who
+    holds it and is removed on release; the kernel drops the lock of a process that dies, however it dies."""
+    path = check_output_path(path)
+    lock = lock_path(path)
+    key = str(lock.resolve())
+    if key in _HELD:
+        _HELD[key][1] += 1
+        try:
+            yield path
+        finally:
+            _HELD[key][1] -= 1
+        return
+    fd = _acquire(lock, path)
+    _HELD[key] = [fd, 1]
+    try:
+        yield path
+    finally:
+        del _HELD[key]
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(lock)  # still holding it: a process waiting on the old file finds it gone and retries
+        os.close(fd)
+
+
+def _acquire(lock: Path, path: Path) -> int:
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+        except OSError as e:
+            raise LibraryWriteError(f"{path}: cannot write in {path.parent} ({e.strerror})") from None
+        if fcntl is None:
+            return fd
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = ""
+            with contextlib.suppress(OSError):
+                holder = os.pread(fd, 4096, 0).decode("utf-8", "replace").strip()
+            os.close(fd)
+            raise LibraryWriteError(
+                f"{path} is being written by another process ({holder or 'unknown'}); wait for it to finish, "
+                "or write elsewhere (-o)"
+            ) from None
+        # the last holder removes the file on release: a lock taken on a file no longer at that name is no lock
+        try:
+            current = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            current = False
+        if current:
+            break
+        os.close(fd)
+    command = " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "python"
+    since = datetime.now().astimezone().isoformat(timespec="seconds")
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since {since}: {command}\n".encode(), 0)
+    return fd
+
+
+def _remove_stale_temporaries(path: Path) -> list[Path]:
+    """The temporary files of ``path``'s earlier writes that were killed before they could remove them (a
+    writer holds the lock, so none of them is being written now)."""
+    pattern = re.compile(rf"\.{re.escape(path.name)}\.[a-z0-9_]{{8}}\.tmp")
+    removed = []
+    for entry in os.scandir(path.parent):
+        if pattern.fullmatch(entry.name) and entry.is_file(follow_symlinks=False):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+    return removed
+
+
 def write_library(
     path: str | os.PathLike[str],
     header: LibraryHeader,
@@ -266,9 +388,15 @@ def write_library(
 ) -> None:
     """Validate and write a library atomically: a temporary file in the same directory is filled, flushed to
     disk and `os.replace`d onto `path`, so readers never see a half-written library and a failure (ValueError
-    for bad input, or anything during writing) leaves no new file and any old file at `path` untouched."""
+    for bad input, or anything during writing) leaves no new file and any old file at `path` untouched.
+    The write holds :func:`library_lock` and first removes what killed writes of `path` left behind."""
     _validate(header, gaits, standing)
-    path = Path(path)
+    with library_lock(path) as path:
+        _remove_stale_temporaries(path)
+        _write_atomically(path, header, gaits, standing)
+
+
+def _write_atomically(path: Path, header: LibraryHeader, gaits: dict[str, GaitData], standing: GaitData | None):
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
@@ -397,36 +525,45 @@ class GaitLibrary:
             raise GaitLibraryError(f"{p}: no such gait library file")
         try:
             f = h5py.File(p, "r")
-        except OSError as e:
+        except _READ_ERRORS as e:
             raise GaitLibraryError(f"{p}: not an HDF5 file ({e})") from e
-        with f:
-            schema = f.attrs.get("schema")
-            if schema is None or _str(schema) != SCHEMA:
-                raise GaitLibraryError(f"{p}: not a gait library (schema {schema!r}, expected {SCHEMA!r})")
-            version = f.attrs.get("schema_version")
-            try:
-                supported = version is not None and int(version) == SCHEMA_VERSION
-            except (TypeError, ValueError):
-                supported = False
-            if not supported:
-                raise GaitLibraryError(
-                    f"{p}: schema_version {version} found, but this reader supports only "
-                    f"schema_version {SCHEMA_VERSION}"
-                )
-            try:
-                a = f.attrs
-                header = LibraryHeader(
-                    **{k: _str(a[k]) for k in _HEADER_ATTRS},
-                    joint_names=[_str(x) for x in f["joint_names"].asstr()[()]],
-                    actuated_v_index=f["actuated_v_index"][()],
-                    output_names=[_str(x) for x in f["outputs/names"].asstr()[()]],
-                    output_kinds=[_str(x) for x in f["outputs/kinds"].asstr()[()]],
-                )
-                gaits = {name: _read_gait(g) for name, g in f["gaits"].items()}
-                standing = _read_gait(f["standing"]) if "standing" in f else None
-                _validate(header, gaits, standing)
-            except (KeyError, ValueError, TypeError) as e:
-                raise GaitLibraryError(f"{p}: invalid gait library: {e}") from e
+        try:
+            with f:
+                return cls._read(f, p)
+        except GaitLibraryError:
+            raise
+        except _READ_ERRORS as e:  # damaged bytes inside the file
+            raise GaitLibraryError(f"{p}: damaged or unreadable gait library ({type(e).__name__}: {e})") from e
+
+    @classmethod
+    def _read(cls, f: h5py.File, p: str) -> GaitLibrary:
+        """The library in an open file (errors name ``p``)."""
+        schema = f.attrs.get("schema")
+        if schema is None or _str(schema) != SCHEMA:
+            raise GaitLibraryError(f"{p}: not a gait library (schema {schema!r}, expected {SCHEMA!r})")
+        version = f.attrs.get("schema_version")
+        try:
+            supported = version is not None and int(version) == SCHEMA_VERSION
+        except (TypeError, ValueError):
+            supported = False
+        if not supported:
+            raise GaitLibraryError(
+                f"{p}: schema_version {version} found, but this reader supports only schema_version {SCHEMA_VERSION}"
+            )
+        try:
+            a = f.attrs
+            header = LibraryHeader(
+                **{k: _str(a[k]) for k in _HEADER_ATTRS},
+                joint_names=[_str(x) for x in f["joint_names"].asstr()[()]],
+                actuated_v_index=f["actuated_v_index"][()],
+                output_names=[_str(x) for x in f["outputs/names"].asstr()[()]],
+                output_kinds=[_str(x) for x in f["outputs/kinds"].asstr()[()]],
+            )
+            gaits = {name: _read_gait(g) for name, g in f["gaits"].items()}
+            standing = _read_gait(f["standing"]) if "standing" in f else None
+            _validate(header, gaits, standing)
+        except (KeyError, ValueError, TypeError) as e:
+            raise GaitLibraryError(f"{p}: invalid gait library: {e}") from e
         return cls(header, gaits, standing, path=p)
 
     def __enter__(self) -> GaitLibrary:

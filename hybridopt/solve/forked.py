@@ -5,17 +5,24 @@ do not pickle) and computes exactly what the parent would have computed, bit for
 pickled through a pipe: messages the work posts on the way (progress), then its return value. Where ``fork`` is not
 available, and in a worker itself (workers are daemons, which may not have children), the work runs in the calling
 process when its result is asked for: callers need no second code path.
+
+A worker never outlives the process that started it: it dies with it however that ends, SIGKILL included
+(:func:`hybridopt.interrupts.die_with_parent`). Stop requests are the parent's to act on: a worker ignores SIGINT
+(a Ctrl-C reaches the whole process group; the parent unwinds and stops its workers) and ends at once on SIGTERM,
+which is how the parent stops it.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import traceback
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
 from hybridopt.errors import HybridoptError
+from hybridopt.interrupts import die_with_parent
 
 T = TypeVar("T")
 Post = Callable[[Any], None]  # what the work calls to send a message to the parent
@@ -55,8 +62,12 @@ class ForkedTask(Generic[T]):
             return
         context = multiprocessing.get_context("fork")
         self._receiver, sender = context.Pipe(duplex=False)
+        parent = os.getpid()
 
         def run() -> None:
+            die_with_parent(parent)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
             if nice:
                 os.nice(nice)
             try:

@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 
 from hybridopt.errors import HybridoptError
+from hybridopt.interrupts import call_interruptibly
 from hybridopt.solve.runtime import retain_freed_memory, single_threaded_blas
 from hybridopt.transcription.nlp_builder import NLPBuilder
 
@@ -199,7 +200,8 @@ class NLPSolver:
             kind = "warm"
         solver = self._instance_for(kind, max_iter)
         start = time.perf_counter()
-        out = solver(**args)
+        # a Ctrl-C or SIGTERM stops IPOPT at its next iteration and is raised here: never a failed solve to retry
+        out = call_interruptibly(solver, **args)
         elapsed = time.perf_counter() - start
         stats = solver.stats()
         x = np.array(out["x"]).ravel()

@@ -1,10 +1,12 @@
 """meshcat playback of a gait: the robot's visual geometry, contact-force arrows, the COM path; live or as one page.
 
-``GaitViewer`` starts its own meshcat server (a subprocess that outlives its parent unless killed, so ``close`` kills
-it and the viewer is a context manager). ``play`` loops the motion in real time until Ctrl-C (frames are chosen by
-the wall clock, so a slow connection drops frames instead of slowing the gait down); ``html`` stores the same motion
-as a meshcat animation and returns the server's self-contained static page (three.js and every mesh inlined), which
-a browser plays without any server.
+``GaitViewer`` starts its own meshcat server (:mod:`hybridopt.viz.meshcat_server`: its web port on 127.0.0.1 unless
+another host is asked for; a subprocess that dies with the viewer's process however that ends, and that ``close``
+kills, the viewer being a context manager). ``play`` loops the motion in real time until Ctrl-C (frames are chosen
+by the wall clock, so a slow connection drops frames instead of slowing the gait down). ``GaitViewer(serve=False)``
+starts no server at all: its scene is recorded in this process, and ``html`` returns the self-contained static
+page of the same motion as a meshcat animation (three.js and every mesh inlined), made by meshcat's own code,
+which a browser plays without any server.
 
 Animations in meshcat carry position, quaternion and scale per node, never a whole matrix, so everything animated
 is placed with a rigid transform and sized with the ``scale`` property: an arrow is a unit cylinder hung under a
@@ -13,17 +15,28 @@ node whose y axis points along the force and whose y scale is the force's length
 
 from __future__ import annotations
 
+import os
+import socket
+import subprocess
+import sys
+import tempfile
 import time
 from types import TracebackType
+from typing import Any
 
 import meshcat
 import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
+import umsgpack
 from meshcat.animation import Animation
+from meshcat.servers.tree import SceneTree
+from meshcat.servers.zmqserver import ZMQWebSocketBridge
 from pinocchio.visualize import MeshcatVisualizer
 
+from hybridopt.errors import HybridoptError
 from hybridopt.model.robot import Robot
+from hybridopt.viz.meshcat_server import DEFAULT_HOST
 from hybridopt.viz.playback import Playback, base_x_index
 
 ROOT = "gait"
@@ -58,13 +71,87 @@ def arrow_pose(point: np.ndarray, force: np.ndarray, weight: float) -> tuple[np.
     return T, FORCE_SCALE * norm / weight
 
 
-class GaitViewer:
-    """A meshcat scene of one robot; draw a :class:`Playback` live (``play``) or into a page (``html``)."""
+class ViewerError(HybridoptError, RuntimeError):
+    """The meshcat server could not be started (the message says why)."""
 
-    def __init__(self, robot: Robot, zmq_url: str | None = None) -> None:
+
+def start_server(host: str = DEFAULT_HOST) -> tuple[subprocess.Popen, str]:
+    """Start :mod:`hybridopt.viz.meshcat_server` on ``host``: (the process, its ZMQ URL). It dies with this process."""
+    try:
+        socket.getaddrinfo(host, None)
+    except OSError as e:
+        raise ViewerError(f"--host {host!r}: not an address ({e})") from None
+    command = [sys.executable, "-u", "-m", "hybridopt.viz.meshcat_server", "--host", host, "--parent", str(os.getpid())]
+    # the server's later output goes to a file: a pipe nobody reads would fill up and stop it
+    with tempfile.TemporaryFile() as errors:
+        proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors)
+        try:
+            for line in proc.stdout:  # type: ignore[union-attr]  # until its URLs, or its end
+                text = line.decode("utf-8", "replace").strip()
+                if text.startswith("zmq_url="):
+                    return proc, text.removeprefix("zmq_url=")
+            proc.wait()
+            errors.seek(0)
+            tail = " ".join(errors.read().decode("utf-8", "replace").strip().splitlines()[-3:])
+            raise ViewerError(f"the meshcat server did not start (exit code {proc.returncode}): {tail}")
+        except BaseException:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            raise
+
+
+class _Reply:
+    """Where meshcat's bridge sends its replies when it runs in this process: the last one is kept."""
+
+    last = b""
+
+    def send(self, data: bytes) -> None:
+        self.last = data
+
+
+class PageWindow:
+    """A meshcat window without a server: every command is kept in the scene tree as meshcat's server keeps it
+    (its own bridge, run in this process on the command frames it would receive), and :meth:`get_scene` returns
+    the static page that server would return. No process, no port."""
+
+    server_proc = None
+    web_url = None
+
+    def __init__(self) -> None:
+        bridge = ZMQWebSocketBridge.__new__(ZMQWebSocketBridge)  # its command handling only: no sockets
+        bridge.tree, bridge.websocket_pool, bridge.zmq_socket = SceneTree(), set(), _Reply()
+        self._bridge = bridge
+
+    def send(self, command: Any) -> None:
+        data = command.lower()
+        self._bridge.handle_zmq([data["type"].encode("utf-8"), data["path"].encode("utf-8"), umsgpack.packb(data)])
+
+    def get_scene(self) -> str:
+        self._bridge.handle_zmq([b"get_scene"])
+        return self._bridge.zmq_socket.last.decode("utf-8")
+
+
+class GaitViewer:
+    """A meshcat scene of one robot; draw a :class:`Playback` live (``play``) or into a page (``html``).
+
+    ``serve``: start a meshcat server for ``play``, its web page on ``host`` (loopback unless asked) and its
+    command socket on loopback whatever the host; without it nothing listens and ``html`` is what there is to use.
+    ``zmq_url``: use a meshcat server that is already running instead."""
+
+    def __init__(self, robot: Robot, zmq_url: str | None = None, host: str = DEFAULT_HOST, serve: bool = True) -> None:
         self.robot = robot
-        self.vis = meshcat.Visualizer(zmq_url=zmq_url)
-        self.server_proc = getattr(self.vis.window, "server_proc", None)
+        self.server_proc: subprocess.Popen | None = None
+        if not serve:
+            self.vis = meshcat.Visualizer(window=PageWindow())
+        else:
+            if zmq_url is None:
+                self.server_proc, zmq_url = start_server(host)
+            try:
+                self.vis = meshcat.Visualizer(zmq_url=zmq_url)
+            except BaseException:
+                self.close()
+                raise
         try:
             self.geom = visual_model(robot)
             self.viz = MeshcatVisualizer(robot.model, self.geom, self.geom)
@@ -79,7 +166,8 @@ class GaitViewer:
 
     # -------------------------------------------------------------------------------------------- scene
     @property
-    def url(self) -> str:
+    def url(self) -> str | None:
+        """The page of the live viewer (None without a server)."""
         return self.vis.url()
 
     def _node(self, *parts: str) -> meshcat.Visualizer:
