@@ -26,6 +26,9 @@ from pathlib import Path
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
+from hybridopt.gaitlib import GaitLibraryError
+from rl_consumer.arguments import check_library, check_play_arguments, check_speeds, fail
+from rl_consumer.checkpoint import CheckpointError, apply_checkpoint, load_checkpoint
 from rl_consumer.config import TrainConfig, from_dict
 from rl_consumer.env import G1RunEnv
 from rl_consumer.evaluate import SpeedResult, eval_config, evaluate, format_results
@@ -54,9 +57,11 @@ def load_train_config(checkpoint: Path) -> TrainConfig:
     return from_dict(TrainConfig, data)
 
 
-def load_policy(env: G1RunEnv, cfg: TrainConfig, checkpoint: Path) -> torch.nn.Module:
+def load_policy(env: G1RunEnv, cfg: TrainConfig, checkpoint: Path | dict) -> torch.nn.Module:
+    """The policy of a checkpoint file (read with :func:`rl_consumer.checkpoint.load_checkpoint`: tensors and plain
+    data only) or of the dict already read from one."""
     runner = OnPolicyRunner(env, cfg.rsl_rl(), log_dir=None, device="cpu")
-    runner.load(str(checkpoint), map_location="cpu")
+    apply_checkpoint(runner, checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint))
     return runner.get_inference_policy(device="cpu")
 
 
@@ -78,11 +83,15 @@ def play(
     if library:
         cfg.env.library = library
     speeds = speeds or [1.5, 2.0, 2.5, 3.0]
+    # what can be wrong is said before an env is built: the checkpoint (refused unless it is plain data), the
+    # library (a G1 one) and the speeds (within it)
+    state = load_checkpoint(checkpoint)
+    check_speeds(check_library(cfg.env.library), speeds)
     env_cfg = eval_config(cfg.env, speeds, envs_per_speed, duration_s, straight, 0.0, from_standing)
     env = G1RunEnv(env_cfg)
     report = PlayReport(checkpoint=checkpoint, results=[])
     try:
-        policy = load_policy(env, cfg, checkpoint)
+        policy = load_policy(env, cfg, state)
         recorder = None
         if video:
             from rl_consumer.video import VideoRecorder
@@ -103,7 +112,7 @@ def play(
     if push > 0:
         push_env = G1RunEnv(eval_config(cfg.env, speeds, envs_per_speed, duration_s, straight, push, from_standing))
         try:
-            report.push_results = evaluate(push_env, load_policy(push_env, cfg, checkpoint), speeds, duration_s)
+            report.push_results = evaluate(push_env, load_policy(push_env, cfg, state), speeds, duration_s)
         finally:
             push_env.close()
     return report
@@ -122,10 +131,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--export", default=None, help="directory for policy.onnx and policy.json")
     p.add_argument("--library", default=None, help="override the library recorded in config.json")
     a = p.parse_args(argv)
-    report = play(
-        a.path, a.speeds, a.duration, a.envs_per_speed, a.straight, a.push, a.from_standing, a.video, a.export,
-        a.library,
-    )  # fmt: skip
+    check_play_arguments(a)
+    try:
+        report = play(
+            a.path, a.speeds, a.duration, a.envs_per_speed, a.straight, a.push, a.from_standing, a.video, a.export,
+            a.library,
+        )  # fmt: skip
+    except (CheckpointError, GaitLibraryError, FileNotFoundError, ValueError) as e:
+        fail("play.py", str(e))
     print(format_results(report.results, f"{report.checkpoint} ({'straight running' if a.straight else 'open loop'})"))
     if report.push_results:
         print(format_results(report.push_results, f"under ±{a.push} m/s pushes every 2-4 s"))

@@ -15,6 +15,8 @@ from pathlib import Path
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
+from rl_consumer.arguments import check_train_arguments, fail
+from rl_consumer.checkpoint import CheckpointError, apply_checkpoint, load_checkpoint
 from rl_consumer.config import DEFAULT_LIBRARY, TrainConfig, to_dict
 from rl_consumer.env import G1RunEnv
 
@@ -38,7 +40,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--no-compile", action="store_true", help="run the env's tensor work eagerly (not compiled)")
     p.add_argument("--interpolate", action="store_true", help="interpolate gaits instead of the nearest one")
     p.add_argument("--hidden-dims", type=int, nargs="+", default=list(d.policy.hidden_dims))
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    check_train_arguments(args)
+    return args
 
 
 def make_config(args: argparse.Namespace) -> TrainConfig:
@@ -66,18 +70,22 @@ def run_dir(cfg: TrainConfig) -> Path:
 
 
 def train(cfg: TrainConfig, resume: str | None = None, log_dir: Path | None = None) -> Path:
-    """Build the env and the runner, train, and return the run directory (last checkpoint inside)."""
+    """Build the env and the runner, train, and return the run directory (last checkpoint inside).
+
+    The checkpoint to resume from is read first (tensors and plain data only, :mod:`rl_consumer.checkpoint`), and
+    the run directory is made only once the env is built: a run that cannot start leaves nothing behind."""
     if cfg.env.device == "cpu":
         torch.set_num_threads(1)  # the default thread count made an MLP update 35x slower on 2 cores
     torch.manual_seed(cfg.env.seed)
-    log_dir = Path(log_dir or run_dir(cfg))
-    log_dir.mkdir(parents=True, exist_ok=True)
-    (log_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
+    state = load_checkpoint(resume, map_location=cfg.env.device) if resume else None
     env = G1RunEnv(cfg.env)
     try:
+        log_dir = Path(log_dir or run_dir(cfg))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        (log_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
         runner = OnPolicyRunner(env, cfg.rsl_rl(), log_dir=str(log_dir), device=cfg.env.device)
-        if resume:
-            runner.load(resume)
+        if state is not None:
+            apply_checkpoint(runner, state)
             print(f"resumed from {resume} (iteration {runner.current_learning_iteration})")
         print(
             f"training {cfg.iterations} iterations x {cfg.num_steps_per_env} steps x {cfg.env.num_envs} envs "
@@ -103,7 +111,10 @@ def latest_checkpoint(path: str | Path) -> Path:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
-    train(make_config(args), resume=args.resume)
+    try:
+        train(make_config(args), resume=args.resume)
+    except CheckpointError as e:
+        fail("train.py", str(e))
 
 
 if __name__ == "__main__":

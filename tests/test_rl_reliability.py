@@ -1,0 +1,177 @@
+"""The promises of README's "Reliability" section on the trainer's side (issue 30): a checkpoint that would run code
+is refused unread; train.py leaves no run directory when it cannot start; bad arguments and foreign libraries are
+one named line, exit 2, before anything is built."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import subprocess
+import sys
+from collections import OrderedDict
+from pathlib import Path
+
+import pytest
+import torch
+
+from rl_consumer import play as play_module
+from rl_consumer import train as train_module
+from rl_consumer.checkpoint import CheckpointError, load_checkpoint
+from rl_consumer.config import REPO_ROOT, TrainConfig, to_dict
+from rl_consumer.synthetic import cached_synthetic_library
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory) -> Path:
+    return cached_synthetic_library(tmp_path_factory.getbasetemp())
+
+
+@pytest.fixture
+def no_env(monkeypatch):
+    """Building an env fails the test: what is checked must be checked before."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("an env was built")
+
+    monkeypatch.setattr(train_module, "G1RunEnv", refuse)
+    monkeypatch.setattr(play_module, "G1RunEnv", refuse)
+
+
+class _MakesADirectory:
+    """What a crafted checkpoint pickles: unpickling it calls os.makedirs(target)."""
+
+    def __init__(self, target: Path):
+        self.target = str(target)
+
+    def __reduce__(self):
+        return (os.makedirs, (self.target,))
+
+
+def _checkpoint_like_ours() -> dict:
+    """What OnPolicyRunner.save writes: state dicts, the optimizer's state, the iteration, rsl-rl's infos."""
+    actor = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ELU(), torch.nn.Linear(4, 2))
+    optimizer = torch.optim.Adam(actor.parameters(), lr=1e-3)
+    actor(torch.randn(5, 3)).sum().backward()
+    optimizer.step()
+    return {
+        "actor_state_dict": actor.state_dict(),
+        "critic_state_dict": OrderedDict(weight=torch.randn(2, 2)),
+        "optimizer_state_dict": optimizer.state_dict(),
+        "iter": 6,
+        "infos": None,
+    }
+
+
+def _run_dir(tmp_path: Path, library: Path, checkpoint: dict | object) -> Path:
+    run = tmp_path / "run"
+    run.mkdir()
+    cfg = TrainConfig()
+    cfg.env.library = str(library)
+    (run / "config.json").write_text(json.dumps(to_dict(cfg)))
+    torch.save(checkpoint, run / "model_6.pt")
+    return run
+
+
+def test_our_checkpoints_load_with_weights_only(tmp_path: Path):
+    saved = _checkpoint_like_ours()
+    torch.save(saved, tmp_path / "model_6.pt")
+    loaded = load_checkpoint(tmp_path / "model_6.pt")
+    assert loaded["iter"] == 6 and loaded["infos"] is None
+    for key, value in saved["actor_state_dict"].items():
+        assert torch.equal(loaded["actor_state_dict"][key], value)
+    assert loaded["optimizer_state_dict"]["param_groups"] == saved["optimizer_state_dict"]["param_groups"]
+
+
+def test_a_crafted_checkpoint_is_refused_unread(tmp_path: Path, library: Path, no_env, capsys):
+    """model_6.pt pickles os.makedirs: neither play.py nor train.py --resume creates the folder; each names the
+    file and what it holds."""
+    target = tmp_path / "pwned"
+    run = _run_dir(tmp_path, library, {**_checkpoint_like_ours(), "infos": _MakesADirectory(target)})
+    raw = tmp_path / "raw.pt"  # plain pickles rather than torch's zip format
+    raw.write_bytes(pickle.dumps(_MakesADirectory(target), protocol=2))
+    with pytest.raises(CheckpointError, match=r"model_6\.pt: refused to load: .*unsupported GLOBAL os\.makedirs"):
+        load_checkpoint(run / "model_6.pt")
+    with pytest.raises(CheckpointError, match=r"raw\.pt: refused to load: .*makedirs"):
+        load_checkpoint(raw)
+    raw.write_bytes(pickle.dumps(_MakesADirectory(target)))
+    with pytest.raises(CheckpointError, match=r"raw\.pt: refused to load"):
+        load_checkpoint(raw)
+    with pytest.raises(CheckpointError, match="refused to load"):
+        play_module.play(run, speeds=[2.0], duration_s=1.0)
+    cfg = TrainConfig()
+    cfg.env.library, cfg.log_dir = str(library), str(tmp_path / "logs")
+    with pytest.raises(CheckpointError, match="refused to load"):
+        train_module.train(cfg, resume=str(run / "model_6.pt"))
+    with pytest.raises(SystemExit) as exit_:
+        play_module.main([str(run)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"play.py: error: {run / 'model_6.pt'}: refused to load") and len(err.splitlines()) == 1
+    assert not target.exists() and not (tmp_path / "logs").exists()
+
+
+def test_the_crafted_checkpoint_cli_probe(tmp_path: Path, library: Path):
+    """The issue's probe as a user runs it: `python rl_consumer/play.py RUN` with the crafted model_6.pt."""
+    target = tmp_path / "pwned"
+    run = _run_dir(tmp_path, library, {**_checkpoint_like_ours(), "infos": _MakesADirectory(target)})
+    done = subprocess.run(
+        [sys.executable, "rl_consumer/play.py", str(run)], cwd=REPO_ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 2 and "refused to load" in done.stderr and "Traceback" not in done.stderr
+    assert not target.exists()
+
+
+def test_train_makes_its_run_directory_only_once_the_env_is_built(tmp_path: Path, library: Path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("the env could not be built")
+
+    monkeypatch.setattr(train_module, "G1RunEnv", broken)
+    cfg = TrainConfig()
+    cfg.env.library, cfg.log_dir = str(library), str(tmp_path / "logs")
+    with pytest.raises(RuntimeError, match="could not be built"):
+        train_module.train(cfg)
+    assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--iterations", "-3"], "argument --iterations: expected at least 1, got -3"),
+        (["--num-envs", "0"], "argument --num-envs: expected at least 1, got 0"),
+        (["--steps-per-env", "0"], "argument --steps-per-env: expected at least 1, got 0"),
+        (["--save-interval", "0"], "argument --save-interval: expected at least 1, got 0"),
+        (["--hidden-dims", "64", "0"], "argument --hidden-dims: expected layer widths of at least 1, got 0"),
+        (
+            ["--library", "library/rabbit_walk.h5"],
+            "library/rabbit_walk.h5 is a gait library for robot 'rabbit'; this trainer needs 'g1'",
+        ),
+        (["--library", "no/such.h5"], "no/such.h5: no such gait library file"),
+    ],
+)
+def test_train_arguments_are_checked_before_anything_is_built(argv, message, no_env, capsys, monkeypatch):
+    monkeypatch.chdir(REPO_ROOT)
+    with pytest.raises(SystemExit) as exit_:
+        train_module.main(argv)
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err.strip() == f"train.py: error: {message}"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--duration", "0"], "argument --duration: expected a duration > 0 s, got 0.0"),
+        (["--envs-per-speed", "0"], "argument --envs-per-speed: expected at least 1, got 0"),
+        (["--push", "-1"], "argument --push: expected 0 (no pushes) or more m/s, got -1.0"),
+        (["--speeds", "2.0", "-1"], "argument --speeds: expected speeds > 0 m/s, got -1.0"),
+        (["--speeds", "10"], "speed 10.0 m/s is outside the library's range"),
+        (["--library", "library/rabbit_walk.h5"], "is a gait library for robot 'rabbit'; this trainer needs 'g1'"),
+    ],
+)
+def test_play_arguments_are_checked_before_anything_is_built(tmp_path, library, argv, message, no_env, capsys):
+    run = _run_dir(tmp_path, library, _checkpoint_like_ours())
+    with pytest.raises(SystemExit) as exit_:
+        play_module.main([str(run), *[str(REPO_ROOT / a) if a.startswith("library/") else a for a in argv]])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("play.py: error: ") and message in err and len(err.splitlines()) == 1
