@@ -1,11 +1,11 @@
 """Train on this machine's CPUs for a fixed wall-clock budget and plot the learning curves (not run in CI).
 
-Runs rl_consumer's PPO training (the paper's settings) until the budget is spent, saves the last checkpoint,
+Runs rl_consumer's PPO training (train.py's recipe and flags) until the budget is spent, saves the last checkpoint,
 then reads the run's tensorboard log and writes one PNG: total reward, episode length, every reward term, mean
 V and the forward-velocity error per iteration. Prints throughput and first/last values of each curve.
 
-    python benchmarks/train_cpu.py [--minutes 10] [--num-envs 64] [--library PATH] [--out DIR] [--no-clf-decay]
-                                    [--no-compile]
+    python benchmarks/train_cpu.py [--minutes 10] [--out DIR] [train.py's flags: --recipe residual --num-envs 64
+                                    --library PATH --no-clf-decay --no-randomization --threads 1 ...]
 """
 
 from __future__ import annotations
@@ -26,7 +26,9 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from rl_consumer.config import DEFAULT_LIBRARY, REPO_ROOT, TrainConfig, to_dict
 from rl_consumer.env import G1RunEnv
+from rl_consumer.policy_init import zero_output_layer
 from rl_consumer.synthetic import cached_synthetic_library
+from rl_consumer.train import make_config, parse_args
 
 
 class BudgetSpentError(Exception):
@@ -43,6 +45,8 @@ def train_for(cfg: TrainConfig, seconds: float, log_dir: Path) -> tuple[int, flo
     (log_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
     env = G1RunEnv(cfg.env)
     runner = OnPolicyRunner(env, cfg.rsl_rl(), log_dir=str(log_dir), device="cpu")
+    if cfg.policy.zero_output:
+        zero_output_layer(runner.alg.actor)
     start = time.perf_counter()
     log = runner.logger.log
 
@@ -101,24 +105,20 @@ def plot(data: dict[str, tuple[list[int], list[float]]], path: Path, title: str)
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], epilog="every other flag is train.py's (--recipe, --num-envs, ...)"
+    )
     p.add_argument("--minutes", type=float, default=10.0)
-    p.add_argument("--num-envs", type=int, default=64)
-    p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
     p.add_argument("--out", default=str(REPO_ROOT / "benchmarks" / "out" / "train_cpu"))
-    p.add_argument("--no-clf-decay", action="store_true")
-    p.add_argument("--no-compile", action="store_true", help="the env's tensor work run eagerly (not compiled)")
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args()
-    library = Path(a.library) if a.library else DEFAULT_LIBRARY
-    if not library.is_file():
-        library = cached_synthetic_library(Path(tempfile.gettempdir()))
-    cfg = TrainConfig()
-    cfg.env.library, cfg.env.num_envs, cfg.env.seed = str(library), a.num_envs, a.seed
-    cfg.env.rewards.clf_decay = not a.no_clf_decay
-    cfg.env.sim.compile = not a.no_compile
+    a, rest = p.parse_known_args()
+    if not a.minutes > 0:
+        p.error(f"--minutes: expected > 0, got {a.minutes}")
+    library = Path(DEFAULT_LIBRARY)
+    if "--library" not in rest and not library.is_file():
+        rest += ["--library", str(cached_synthetic_library(Path(tempfile.gettempdir())))]
+    cfg = make_config(parse_args(rest))
     cfg.save_interval = 50
-    cfg.run_name = "tracking_only" if a.no_clf_decay else "clf"
+    library = Path(cfg.env.library)
     out = Path(a.out)
     log_dir = out / f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{cfg.run_name}"
     iterations, seconds = train_for(cfg, 60 * a.minutes, log_dir)

@@ -137,10 +137,32 @@ class ObservationConfig:
 
 
 @dataclass
+class ActionConfig:
+    """What an action means. "default_pose" (paper): joint targets default + scale · a. "residual" (ours): targets
+    q_ref(φ, v_cmd) + scale · a around the library's joint trajectory, with its torques and rates fed forward
+    through the PD target (rl_consumer/joint_reference.py), so a = 0 plays the reference through the PD loop."""
+
+    mode: str = "default_pose"
+    scale: float = 1.0  # times the G1 action scale 0.25 τmax / kp
+    feedforward: bool = True  # residual only: τ_ff and kd q̇_ref folded into the target
+
+    def __post_init__(self) -> None:
+        if self.mode not in ACTION_MODES:
+            raise ValueError(f"action mode must be one of {', '.join(ACTION_MODES)}, not {self.mode!r}")
+        if not self.scale > 0:
+            raise ValueError(f"action scale must be > 0, not {self.scale}")
+
+
+ACTION_MODES = ("default_pose", "residual")
+
+
+@dataclass
 class TerminationConfig:
     min_base_height: float = 0.4  # m: pelvis lower than this is a fall
     illegal_contact: bool = True  # a body other than the feet touching the ground is a fall
     max_speed: float = 1e3  # |qvel| above this counts as unstable physics
+    # ours: an episode whose CLF value V exceeds this has lost the gait (counted as a fall); inf: never
+    max_clf_value: float = float("inf")
 
 
 @dataclass
@@ -163,6 +185,7 @@ class EnvConfig:
     rewards: RewardConfig = field(default_factory=RewardConfig)
     observations: ObservationConfig = field(default_factory=ObservationConfig)
     terminations: TerminationConfig = field(default_factory=TerminationConfig)
+    actions: ActionConfig = field(default_factory=ActionConfig)
     init: InitConfig = field(default_factory=InitConfig)
 
 
@@ -173,6 +196,7 @@ class PolicyConfig:
     activation: str = "elu"  # paper
     obs_normalization: bool = True  # ours: observations are unscaled, rsl-rl normalizes them
     init_std: float = 1.0
+    zero_output: bool = False  # ours: the actor's output layer starts at zero (rl_consumer/policy_init.py)
 
 
 @dataclass
@@ -201,6 +225,7 @@ class TrainConfig:
     save_interval: int = 100
     log_dir: str = str(REPO_ROOT / "logs" / "rl_consumer")
     run_name: str = ""
+    recipe: str = "paper"  # what apply_recipe set up (see RECIPES)
 
     def rsl_rl(self) -> dict[str, Any]:
         """The train_cfg dictionary OnPolicyRunner expects (rsl-rl 5.x)."""
@@ -225,6 +250,41 @@ class TrainConfig:
         }
 
 
+# ------------------------------------------------------------------------------------------ recipes
+def _paper(cfg: TrainConfig) -> None:
+    """The paper's setup as the fields' defaults say: joint targets around the default pose, std 1."""
+
+
+def _residual(cfg: TrainConfig) -> None:
+    """Ours, for 2 CPU cores: the library's joint trajectory with its torques is the zero action, so the policy
+    learns only feedback. Episodes start on the gait (any phase, q and v), straight commands over the speeds the
+    evaluation asks for, exploration scaled to what a running robot tolerates (std 0.3 of half the paper's
+    action scale, no entropy bonus to hold it up), a network and batch sized for 128 environments."""
+    env = cfg.env
+    env.num_envs = 128
+    env.actions = ActionConfig(mode="residual", scale=0.5, feedforward=True)
+    env.init.reference_state_probability = 1.0
+    env.commands.vx_range = (1.4, 2.6)
+    env.commands.lateral_probability = env.commands.yaw_probability = 0.0
+    env.commands.straight_running_fraction = 0.0
+    cfg.policy.hidden_dims = (256, 256, 128)
+    cfg.policy.init_std = 0.3
+    cfg.policy.zero_output = True
+    cfg.ppo.entropy_coef = 0.0
+
+
+RECIPES = {"paper": _paper, "residual": _residual}
+
+
+def apply_recipe(cfg: TrainConfig, name: str) -> TrainConfig:
+    """Set ``cfg`` up for recipe ``name`` (one of RECIPES); settings given afterwards override it."""
+    if name not in RECIPES:
+        raise ValueError(f"unknown recipe {name!r}: expected one of {', '.join(RECIPES)}")
+    RECIPES[name](cfg)
+    cfg.recipe = name
+    return cfg
+
+
 def to_dict(cfg: Any) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
@@ -246,6 +306,20 @@ def from_dict(cls: type, data: dict[str, Any]) -> Any:
         else:
             kwargs[key] = value
     return cls(**kwargs)
+
+
+def load_run_config(run_dir: str | Path) -> TrainConfig:
+    """The TrainConfig a run was trained with: the config.json that train.py writes beside its checkpoints."""
+    import json
+
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} missing: a run directory holds the config.json train.py writes")
+    data = json.loads(path.read_text())
+    sim = data.setdefault("env", {}).setdefault("sim", {})
+    if "body_collision" not in sim:  # saved before links collided as capsules: it trained on the meshes
+        sim["body_collision"] = "meshes"
+    return from_dict(TrainConfig, data)
 
 
 def _dataclass_type(cls: type, name: str) -> type | None:

@@ -24,6 +24,7 @@ from rl_consumer.backend import MujocoCpuBackend, PhysicsBackend, RawState, SimS
 from rl_consumer.clf import build_clf, clf_value_blocks, errors
 from rl_consumer.commands import Commands, resample, straight_running
 from rl_consumer.config import EnvConfig
+from rl_consumer.joint_reference import JointReferenceTable
 from rl_consumer.outputs import OutputLayout, measure
 from rl_consumer.randomization import next_push_time, push_velocity, sample_params
 from rl_consumer.reference import Reference, TorchGaitLibrary
@@ -106,7 +107,9 @@ class G1RunEnv(VecEnv):
         self.joint_upper = torch.tensor(robot.q_upper[iq], dtype=F64)
         self.tau_limit = torch.tensor(robot.effort_limit, dtype=F64)
         self.default_joints = torch.tensor(t.default_joint_pos, dtype=F64)
-        self.action_scale = torch.tensor(t.action_scale, dtype=F64)
+        self.action_scale = torch.tensor(t.action_scale * cfg.actions.scale, dtype=F64)
+        self.residual = cfg.actions.mode == "residual"
+        self.joint_reference = JointReferenceTable(t) if self.residual else None
         self._default_np, self._scale_np = self.default_joints.numpy(), self.action_scale.numpy()
         self.kp = torch.tensor(t.gains.kp, dtype=F64).repeat(n, 1)
         self.kd = torch.tensor(t.gains.kd, dtype=F64).repeat(n, 1)
@@ -160,6 +163,7 @@ class G1RunEnv(VecEnv):
         critic = self._observation(state)
         self._obs = self._observations(self._noisy(critic, self._noise_draws()), critic)
         self.V_prev = self.tracking.V
+        self._update_base_targets()
         return self._obs, {}
 
     @torch.inference_mode()
@@ -168,7 +172,7 @@ class G1RunEnv(VecEnv):
         # the joint targets in numpy, the action's float64 copy inside the graph: after the physics every eager
         # torch call costs several times what it costs warm, and the targets are needed before it
         actions = actions.detach().to("cpu")
-        targets = self._default_np + self._scale_np * actions.numpy()
+        targets = self._base_targets + self._scale_np * actions.numpy()
         self.backend.step(targets)
         if self._count_down_commands():  # new speeds: new gaits to follow
             self.selection = self.reference.select(self.commands.vx)
@@ -185,6 +189,7 @@ class G1RunEnv(VecEnv):
         self.V_prev = self.tracking.V
         self.prev_action = self.action  # the next step's action is a new tensor; resets zero rows of both
         self._obs = self._observations(policy, critic)
+        self._update_base_targets()
         return self._obs, reward, dones, {"time_outs": time_outs, "log": log}
 
     def close(self) -> None:
@@ -193,6 +198,18 @@ class G1RunEnv(VecEnv):
             close()
 
     # ------------------------------------------------------------------------------------------ internals
+    def _update_base_targets(self) -> None:
+        """The joint targets a zero action holds over the next policy step: the default pose, or (residual
+        actions) the library's joint reference at the middle of that step, with its feed-forward torque."""
+        if self.joint_reference is None:
+            self._base_targets = self._default_np
+            return
+        standing = self.commands.standing.numpy()
+        half_step = self.dt / (4 * self.selection.step_duration.numpy())  # half a policy step of gait phase
+        phase = self.phase.numpy() + np.where(standing, 0.0, half_step)
+        ref = self.joint_reference.evaluate(self.selection, phase, standing)
+        self._base_targets = ref.pd_target(self.kp.numpy(), self.kd.numpy(), self.cfg.actions.feedforward)
+
     def _core(
         self, raw: RawState, actions: torch.Tensor, targets: torch.Tensor, noise: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict, torch.Tensor, torch.Tensor]:
@@ -211,11 +228,15 @@ class G1RunEnv(VecEnv):
         fall = state.qpos[:, 2] < self.cfg.terminations.min_base_height
         if self.cfg.terminations.illegal_contact:
             fall = fall | state.illegal_contact
+        max_v = self.cfg.terminations.max_clf_value
+        lost = max_v < self.tracking.V  # the gait is lost: as good as a fall
+        fall = fall | lost
         unstable = state.unstable
         time_out = self._episode_length >= self.max_episode_length
         self._unstable_total += unstable.sum()
         log |= {
             "Termination/fall": fall.float().mean(),
+            "Termination/lost_gait": lost.float().mean(),
             "Termination/time_out": time_out.float().mean(),
             "Termination/unstable": unstable.float().sum(),
             "Termination/unstable_total": self._unstable_total.float(),

@@ -8,6 +8,7 @@ checkpoints ``model_<it>.pt`` and ``config.json`` (the full TrainConfig), which 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -17,21 +18,26 @@ from rsl_rl.runners import OnPolicyRunner
 
 from rl_consumer.arguments import check_train_arguments, fail
 from rl_consumer.checkpoint import CheckpointError, apply_checkpoint, load_checkpoint
-from rl_consumer.config import DEFAULT_LIBRARY, TrainConfig, to_dict
+from rl_consumer.config import DEFAULT_LIBRARY, RECIPES, TrainConfig, apply_recipe, load_run_config, to_dict
 from rl_consumer.env import G1RunEnv
+from rl_consumer.policy_init import zero_output_layer
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     d = TrainConfig()
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--library", default=str(DEFAULT_LIBRARY), help="gait library (HDF5)")
-    p.add_argument("--num-envs", type=int, default=d.env.num_envs)
+    p.add_argument("--recipe", default="paper", choices=sorted(RECIPES),
+                   help="the learning setup (rl_consumer/config.py: RECIPES); flags below override it")  # fmt: skip
+    p.add_argument("--num-envs", type=int, default=None, help=f"default: the recipe's ({d.env.num_envs} for paper)")
     p.add_argument("--iterations", type=int, default=d.iterations)
     p.add_argument("--steps-per-env", type=int, default=d.num_steps_per_env)
     p.add_argument("--seed", type=int, default=d.env.seed)
     p.add_argument("--log-dir", default=d.log_dir, help="runs are written to LOG_DIR/<time>_<run-name>")
     p.add_argument("--run-name", default="")
-    p.add_argument("--resume", default=None, help="checkpoint (model_<it>.pt) to continue from")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR_OR_CHECKPOINT",
+                   help="continue a run in its own directory with its config.json: the latest (or the given) "
+                        "checkpoint's weights, optimizer, normalizer and iteration; --iterations more")  # fmt: skip
     p.add_argument("--save-interval", type=int, default=d.save_interval)
     p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per CPU core)")
     p.add_argument("--device", default="cpu")
@@ -39,16 +45,25 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--no-randomization", action="store_true")
     p.add_argument("--no-compile", action="store_true", help="run the env's tensor work eagerly (not compiled)")
     p.add_argument("--interpolate", action="store_true", help="interpolate gaits instead of the nearest one")
-    p.add_argument("--hidden-dims", type=int, nargs="+", default=list(d.policy.hidden_dims))
+    p.add_argument("--hidden-dims", type=int, nargs="+", default=None, help="default: the recipe's")
+    # the recipe's learning settings, one flag each, for comparing recipes on one budget (default: the recipe's)
+    p.add_argument("--init-std", type=float, default=None, help="the policy's initial action std")
+    p.add_argument("--entropy-coef", type=float, default=None)
+    p.add_argument("--desired-kl", type=float, default=None, help="the adaptive learning rate's KL target")
+    p.add_argument("--mini-batches", type=int, default=None, help="PPO mini-batches per epoch")
+    p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update")
+    p.add_argument("--action-scale", type=float, default=None, help="times the G1 action scale 0.25 τmax/kp")
+    p.add_argument("--max-clf-value", type=float, default=None, help="end an episode whose V exceeds this")
     args = p.parse_args(argv)
     check_train_arguments(args)
     return args
 
 
 def make_config(args: argparse.Namespace) -> TrainConfig:
-    cfg = TrainConfig()
+    cfg = apply_recipe(TrainConfig(), args.recipe)
     cfg.env.library = str(args.library)
-    cfg.env.num_envs = args.num_envs
+    if args.num_envs is not None:
+        cfg.env.num_envs = args.num_envs
     cfg.env.seed = args.seed
     cfg.env.device = args.device
     cfg.env.sim.num_threads = args.threads
@@ -56,12 +71,26 @@ def make_config(args: argparse.Namespace) -> TrainConfig:
     cfg.env.randomization.enabled = not args.no_randomization
     cfg.env.sim.compile = not args.no_compile
     cfg.env.commands.interpolate = args.interpolate
-    cfg.policy.hidden_dims = tuple(args.hidden_dims)
+    if args.hidden_dims is not None:
+        cfg.policy.hidden_dims = tuple(args.hidden_dims)
+    overrides = [
+        (cfg.policy, "init_std", args.init_std),
+        (cfg.ppo, "entropy_coef", args.entropy_coef),
+        (cfg.ppo, "desired_kl", args.desired_kl),
+        (cfg.ppo, "num_mini_batches", args.mini_batches),
+        (cfg.ppo, "num_learning_epochs", args.epochs),
+        (cfg.env.terminations, "max_clf_value", args.max_clf_value),
+    ]
+    for section, name, value in overrides:
+        if value is not None:
+            setattr(section, name, value)
+    if args.action_scale is not None:
+        cfg.env.actions = dataclasses.replace(cfg.env.actions, scale=args.action_scale)
     cfg.iterations = args.iterations
     cfg.num_steps_per_env = args.steps_per_env
     cfg.save_interval = args.save_interval
     cfg.log_dir = str(args.log_dir)
-    cfg.run_name = args.run_name or ("tracking_only" if args.no_clf_decay else "clf")
+    cfg.run_name = args.run_name or f"{args.recipe}_{'tracking_only' if args.no_clf_decay else 'clf'}"
     return cfg
 
 
@@ -84,6 +113,8 @@ def train(cfg: TrainConfig, resume: str | None = None, log_dir: Path | None = No
         log_dir.mkdir(parents=True, exist_ok=True)
         (log_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
         runner = OnPolicyRunner(env, cfg.rsl_rl(), log_dir=str(log_dir), device=cfg.env.device)
+        if cfg.policy.zero_output:
+            zero_output_layer(runner.alg.actor)
         if state is not None:
             apply_checkpoint(runner, state)
             print(f"resumed from {resume} (iteration {runner.current_learning_iteration})")
@@ -109,11 +140,27 @@ def latest_checkpoint(path: str | Path) -> Path:
     return models[-1]
 
 
+def resume_config(path: str | Path, iterations: int, threads: int) -> tuple[TrainConfig, Path]:
+    """The config of the run that ``path`` (a run directory or one of its checkpoints) belongs to, set to train
+    ``iterations`` more, and the checkpoint to continue from. A run is resumed as it was configured: the recipe,
+    the env and PPO settings come from its config.json, not from the command line; only the physics ``threads``
+    (a property of the machine it now runs on) are taken from it."""
+    checkpoint = latest_checkpoint(path)
+    cfg = load_run_config(checkpoint.parent)
+    cfg.iterations = iterations
+    cfg.env.sim.num_threads = threads
+    return cfg, checkpoint
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     try:
-        train(make_config(args), resume=args.resume)
-    except CheckpointError as e:
+        if args.resume:
+            cfg, checkpoint = resume_config(args.resume, args.iterations, args.threads)
+            train(cfg, resume=str(checkpoint), log_dir=checkpoint.parent)
+            return
+        train(make_config(args), resume=None)
+    except (CheckpointError, FileNotFoundError) as e:
         fail("train.py", str(e))
 
 

@@ -205,7 +205,7 @@ def test_the_relaxed_stage_is_loosely_optimal_but_feasible(rabbit):
     feasibility: its motion satisfies every row of the relaxed problem to the problem's own tolerance."""
     import casadi as ca
 
-    from hybridopt.solve.initial_guess import RELAXED_IPOPT, relaxed_solution
+    from hybridopt.solve.initial_guess import RELAXED_IPOPT, relaxed_config, relaxed_solution
     from hybridopt.solve.library import build
     from hybridopt.solve.nlp import DEFAULT_IPOPT
     from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -215,7 +215,7 @@ def test_the_relaxed_stage_is_loosely_optimal_but_feasible(rabbit):
     assert "constr_viol_tol" not in RELAXED_IPOPT
     stage = relaxed_solution(tr, 1.6, config.ipopt)
     assert "Solve_Succeeded" in stage.summary
-    relaxed = GaitTranscription(tr.robot, dataclasses.replace(config, period="free"), virtual_constraints=False)
+    relaxed = GaitTranscription(tr.robot, relaxed_config(config), virtual_constraints=False)
     problem = relaxed.nlp.problem()
     g = ca.Function("g", [problem["x"], problem["p"]], [problem["g"]])(stage.x, relaxed.parameters(1.6))
     bounds = relaxed.nlp.bounds()

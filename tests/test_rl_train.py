@@ -149,3 +149,33 @@ def test_a_checkpoint_config_from_before_capsules_is_evaluated_on_meshes(tmp_pat
     assert load_train_config(tmp_path / "model_1.pt").env.sim.body_collision == "meshes"
     (tmp_path / "config.json").write_text(json.dumps(to_dict(TrainConfig())))
     assert load_train_config(tmp_path / "model_1.pt").env.sim.body_collision == "capsules"
+
+
+def test_resume_a_run_directory_continues_its_iterations_optimizer_and_log(run_dir, tmp_path):
+    """`train.py --resume RUN_DIR` trains on in RUN_DIR with its config.json: the iteration count goes on from the
+    latest checkpoint, Adam's state (its step count) carries over, and tensorboard's new events are in the same
+    directory at the next iterations."""
+    import shutil
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    done = _run(["rl_consumer/train.py", "--resume", str(run), "--iterations", "2", "--threads", "2"])
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "resumed from" in done.stdout and "iteration 1" in done.stdout
+    assert (run / "model_3.pt").is_file() and not list(tmp_path.glob("logs*"))  # the run's own directory
+    before = torch.load(run / "model_1.pt", weights_only=True)["optimizer_state_dict"]["state"]
+    after = torch.load(run / "model_3.pt", weights_only=True)["optimizer_state_dict"]["state"]
+    assert int(after[0]["step"]) > int(before[0]["step"])  # one Adam, stepped on
+    steps = set()
+    for events in run.glob("events.out.tfevents.*"):
+        acc = EventAccumulator(str(events))
+        acc.Reload()
+        steps |= {e.step for e in acc.Scalars("Reward/clf_tracking")}
+    assert {0, 1, 2, 3} <= steps
+
+
+def test_resume_of_a_folder_without_a_run_is_a_named_error(tmp_path):
+    done = _run(["rl_consumer/train.py", "--resume", str(tmp_path), "--iterations", "1"])
+    assert done.returncode == 2 and "no model_*.pt" in done.stderr and "Traceback" not in done.stderr

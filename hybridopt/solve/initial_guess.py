@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from hybridopt.bezier import bezier_fit
-from hybridopt.config import TouchdownSpec
+from hybridopt.config import ProblemConfig, TouchdownSpec
 from hybridopt.hybrid import plastic_impact_velocity
 from hybridopt.solve.mesh import resample, with_intervals
 from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -220,6 +220,15 @@ class RelaxedStart:
     iterations: int = 0
 
 
+def relaxed_config(config: ProblemConfig, period: float | None = None) -> ProblemConfig:
+    """The problem the relaxed stage solves (besides dropping the virtual constraints). Held to ``period`` or not
+    at all: with a free period the relaxed NLP has no period row (one row, even an inactive one, changes the
+    rounding of a start that hard problems are sensitive to). Without the touchdown bounds: like the curves they
+    shape a motion the stage has yet to find, and the full G1 problem started from a stage that had them did not
+    converge in its iteration cap."""
+    return dataclasses.replace(config, period="free" if period is None else period, touchdown=TouchdownSpec())
+
+
 def relaxed_solution(
     tr: GaitTranscription,
     speed: float,
@@ -234,11 +243,7 @@ def relaxed_solution(
     from hybridopt.solve.nlp import RELAXED_JACOBIAN_BLOCK_ROWS, NLPSolver
 
     began = time.perf_counter()
-    # held to ``period`` or not at all: with a free period the relaxed NLP has no period row (one row, even an
-    # inactive one, changes the rounding of a start that hard problems are sensitive to)
-    # and without the touchdown bounds: like the curves, they shape a motion the stage has yet to find, and the
-    # full problem started from a stage that had them did not converge in its iteration cap on the G1
-    config = dataclasses.replace(tr.config, period="free" if period is None else period, touchdown=TouchdownSpec())
+    config = relaxed_config(tr.config, period)
     # on the problem's mesh, or on the coarser one the problem asks for (``relaxed_intervals``), whose solution is
     # carried onto the problem's mesh afterwards
     coarse = config.relaxed_intervals if coarse_mesh else {}
