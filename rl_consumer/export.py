@@ -7,6 +7,7 @@ without this code (as mjlab's exporter does).
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import json
 from pathlib import Path
@@ -17,6 +18,21 @@ from tensordict import TensorDict
 
 from rl_consumer.env import G1RunEnv
 
+ACTION_MEANING = {
+    "default_pose": "joint position target = default_joint_pos + action_scale * action",
+    "residual": "joint position target = q_ref + (tau_ff + kd * qdot_ref) / kp + action_scale * action, with q_ref, "
+    "qdot_ref, tau_ff the library gait's joint trajectory at the gait phase (left step, then its mirror): "
+    "rl_consumer/joint_reference.py",
+}
+
+
+def library_sha256(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
 
 def metadata(env: G1RunEnv) -> dict:
     t, cfg = env.task, env.cfg
@@ -24,13 +40,16 @@ def metadata(env: G1RunEnv) -> dict:
         "robot": t.robot.name,
         "robot_model_sha256": t.robot.model_sha256,
         "library": str(cfg.library),
+        "library_sha256": library_sha256(cfg.library),
+        "action_mode": cfg.actions.mode,
         "joint_names": t.joint_names,
         "default_joint_pos": t.default_joint_pos.tolist(),
         "kp": t.gains.kp.tolist(),
         "kd": t.gains.kd.tolist(),
-        "action_scale": t.action_scale.tolist(),
+        "action_scale": env.action_scale.tolist(),
         "effort_limit": t.robot.effort_limit.tolist(),
-        "action": "joint position target = default_joint_pos + action_scale * action",
+        "action": ACTION_MEANING[cfg.actions.mode],
+        "policy_rate_hz": 1.0 / cfg.sim.policy_dt,
         "physics_dt": cfg.sim.physics_dt,
         "policy_dt": cfg.sim.policy_dt,
         "observation": [{"name": n, "width": w} for n, w in env.obs_layout["policy"]],
@@ -81,9 +100,21 @@ def export_onnx(policy: torch.nn.Module, env: G1RunEnv, out_dir: str | Path, nam
         dynamo=True,
         verbose=False,
     )
+    meta = metadata(env)
+    _write_onnx_metadata(onnx_path, meta)
     json_path = out / f"{name}.json"
-    json_path.write_text(json.dumps(metadata(env), indent=2))
+    json_path.write_text(json.dumps(meta, indent=2))
     return onnx_path, json_path
+
+
+def _write_onnx_metadata(path: Path, meta: dict) -> None:
+    """The same metadata inside the ONNX file (its metadata_props, one JSON value per key), so the model alone
+    says how to drive a robot with it."""
+    import onnx
+
+    model = onnx.load(str(path))
+    onnx.helper.set_model_props(model, {key: json.dumps(value) for key, value in meta.items()})
+    onnx.save(model, str(path))
 
 
 def onnx_torch_difference(onnx_path: str | Path, policy: torch.nn.Module, obs: torch.Tensor) -> float:

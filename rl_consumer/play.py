@@ -2,6 +2,8 @@
 
     python rl_consumer/play.py RUN_DIR_OR_CHECKPOINT [--speeds 1.5 2.0 2.5 3.0] [--duration 20]
         [--straight] [--push 0.75] [--video run.gif] [--export DIR]
+    python rl_consumer/play.py policies/g1_run --eval [--speeds 1.5 2.0 2.5] [--episodes-per-speed 4]
+        [--seconds 20] [--no-randomization] [--push 0.5] [--record OUT.npz]
 
 Prints one row per commanded speed (tracking error, survival, flight fraction, output RMS, mean V; lateral drift
 and yaw error with the straight-running layer), optionally again under velocity pushes; ``--export`` writes
@@ -19,6 +21,7 @@ if "DISPLAY" not in os.environ and ctypes.util.find_library("OSMesa"):
     os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import argparse
+import copy
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +36,7 @@ from rl_consumer.config import TrainConfig, from_dict
 from rl_consumer.env import G1RunEnv
 from rl_consumer.evaluate import SpeedResult, eval_config, evaluate, format_results
 from rl_consumer.export import export_onnx, onnx_torch_difference
+from rl_consumer.rollout import EpisodeMetrics, episode_metrics, format_episodes, record
 from rl_consumer.train import latest_checkpoint
 
 
@@ -118,6 +122,44 @@ def play(
     return report
 
 
+def eval_env_config(cfg: TrainConfig, speeds: list[float], episodes: int, seconds: float, randomize: bool,
+                    push: float):  # fmt: skip
+    """The env of ``--eval``: one episode per env, straight commands, no observation noise; the physics nominal
+    (``--no-randomization``) or drawn from the training's ranges, with pushes of ±``push`` m/s every 2-4 s."""
+    env_cfg = eval_config(cfg.env, speeds, episodes, seconds, False, push, False)
+    if randomize:
+        env_cfg.randomization = copy.deepcopy(cfg.env.randomization)
+        env_cfg.randomization.enabled = True
+        env_cfg.randomization.push_velocity = push
+        env_cfg.randomization.push_interval_s = (2.0, 4.0) if push > 0 else (1e9, 1e9)
+    return env_cfg
+
+
+def evaluate_episodes(
+    path: str | Path,
+    speeds: list[float],
+    episodes: int,
+    seconds: float,
+    randomize: bool,
+    push: float,
+    record_to: str | Path | None = None,
+) -> tuple[Path, list[EpisodeMetrics]]:
+    """``--eval``: every episode in parallel, recorded at the physics rate; one row of metrics per episode."""
+    torch.set_num_threads(1)
+    checkpoint = latest_checkpoint(path)
+    cfg = load_train_config(checkpoint)
+    state = load_checkpoint(checkpoint)
+    check_speeds(check_library(cfg.env.library), speeds)
+    env = G1RunEnv(eval_env_config(cfg, speeds, episodes, seconds, randomize, push))
+    try:
+        rollout = record(env, load_policy(env, cfg, state), seconds)
+        if record_to:
+            rollout.save(record_to)
+        return checkpoint, episode_metrics(rollout, env.task.model, env.task.foot_bodies)
+    finally:
+        env.close()
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("path", help="run directory (latest model_*.pt) or checkpoint file")
@@ -130,8 +172,32 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--video", default=None, help="write an animated GIF of environment 0")
     p.add_argument("--export", default=None, help="directory for policy.onnx and policy.json")
     p.add_argument("--library", default=None, help="override the library recorded in config.json")
+    p.add_argument("--eval", action="store_true",
+                   help="one row per episode, recorded at the physics rate (with --episodes-per-speed, --seconds, "
+                        "--no-randomization, --push, --record)")  # fmt: skip
+    p.add_argument("--episodes-per-speed", type=int, default=None, help="--eval: episodes per speed (default 4)")
+    p.add_argument("--seconds", type=float, default=None, help="--eval: seconds per episode (default 20)")
+    p.add_argument("--no-randomization", action="store_true", help="--eval: nominal physics")
+    p.add_argument("--record", default=None, metavar="OUT.npz", help="--eval: write the rollout")
     a = p.parse_args(argv)
     check_play_arguments(a)
+    if a.eval:
+        speeds = a.speeds or [1.5, 2.0, 2.5]
+        episodes, seconds = a.episodes_per_speed or 4, a.seconds or 20.0
+        if episodes < 1 or not seconds > 0:
+            fail("play.py", "--episodes-per-speed must be at least 1 and --seconds > 0")
+        try:
+            randomize = not a.no_randomization
+            checkpoint, metrics = evaluate_episodes(a.path, speeds, episodes, seconds, randomize, a.push, a.record)
+        except (CheckpointError, GaitLibraryError, FileNotFoundError, ValueError) as e:
+            fail("play.py", str(e))
+        physics = "nominal physics" if a.no_randomization else "randomized physics"
+        pushes = f", ±{a.push:g} m/s pushes" if a.push else ""
+        print(f"{checkpoint}: {len(metrics)} episodes of {seconds:g} s, {physics}{pushes}")
+        print(format_episodes(metrics, seconds))
+        if a.record:
+            print(f"rollout: {a.record}")
+        return
     try:
         report = play(
             a.path, a.speeds, a.duration, a.envs_per_speed, a.straight, a.push, a.from_standing, a.video, a.export,

@@ -54,6 +54,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update")
     p.add_argument("--action-scale", type=float, default=None, help="times the G1 action scale 0.25 τmax/kp")
     p.add_argument("--max-clf-value", type=float, default=None, help="end an episode whose V exceeds this")
+    p.add_argument("--clf-width", type=float, default=None, metavar="ETA_MAX",
+                   help="the CLF kernels' error scale η_max, η̇_max = 2 η_max (smaller: tracking weighs more)")
     args = p.parse_args(argv)
     check_train_arguments(args)
     return args
@@ -84,6 +86,8 @@ def make_config(args: argparse.Namespace) -> TrainConfig:
     for section, name, value in overrides:
         if value is not None:
             setattr(section, name, value)
+    if args.clf_width is not None:
+        cfg.env.rewards.clf.eta_max, cfg.env.rewards.clf.eta_dot_max = args.clf_width, 2 * args.clf_width
     if args.action_scale is not None:
         cfg.env.actions = dataclasses.replace(cfg.env.actions, scale=args.action_scale)
     cfg.iterations = args.iterations

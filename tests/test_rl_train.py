@@ -87,6 +87,15 @@ def test_onnx_matches_torch_on_random_observations(run_dir, tmp_path):
         assert onnx_torch_difference(onnx_path, policy, obs) < 1e-5
         out = policy(TensorDict({"policy": obs}, batch_size=[64]))
         assert out.shape == (64, 29) and out.std() > 0  # a real, input-dependent policy
+        import hashlib
+
+        import onnx
+
+        meta = {p.key: json.loads(p.value) for p in onnx.load(str(onnx_path)).metadata_props}
+        assert meta["library_sha256"] == hashlib.sha256(Path(cfg.env.library).read_bytes()).hexdigest()
+        assert meta["joint_names"] == env.task.joint_names and len(meta["kp"]) == len(meta["action_scale"]) == 29
+        assert meta["policy_rate_hz"] == pytest.approx(50.0) and meta["action_mode"] == cfg.env.actions.mode
+        assert [o["width"] for o in meta["observation"]] and sum(o["width"] for o in meta["observation"]) == 98
     finally:
         env.close()
 
