@@ -11,20 +11,15 @@ V and the forward-velocity error per iteration. Prints throughput and first/last
 from __future__ import annotations
 
 import argparse
-import math
 import tempfile
 import time
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import torch
 from rsl_rl.runners import OnPolicyRunner
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from rl_consumer.config import DEFAULT_LIBRARY, REPO_ROOT, TrainConfig, to_dict
+from rl_consumer.curves import curves, plot
 from rl_consumer.env import G1RunEnv
 from rl_consumer.policy_init import zero_output_layer
 from rl_consumer.synthetic import cached_synthetic_library
@@ -68,40 +63,6 @@ def train_for(cfg: TrainConfig, seconds: float, log_dir: Path) -> tuple[int, flo
             runner.logger.writer.close()
         env.close()
     return runner.current_learning_iteration + 1, elapsed
-
-
-def curves(log_dir: Path) -> dict[str, tuple[list[int], list[float]]]:
-    acc = EventAccumulator(str(log_dir), size_guidance={"scalars": 0})
-    acc.Reload()
-    out = {}
-    for tag in acc.Tags()["scalars"]:
-        events = acc.Scalars(tag)
-        out[tag] = ([e.step for e in events], [e.value for e in events])
-    return out
-
-
-def plot(data: dict[str, tuple[list[int], list[float]]], path: Path, title: str) -> list[str]:
-    wanted = ["Train/mean_reward", "Train/mean_episode_length"]
-    wanted += sorted(t for t in data if t.startswith("Reward/"))
-    wanted += [t for t in ("Metrics/V", "Metrics/vx_error", "Termination/fall", "Policy/mean_std") if t in data]
-    tags = [t for t in wanted if t in data]
-    cols = 4
-    rows = math.ceil(len(tags) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.6 * rows), squeeze=False)
-    for ax, tag in zip(axes.flat, tags, strict=False):
-        steps, values = data[tag]
-        ax.plot(steps, values, lw=1.2)
-        ax.set_title(tag, fontsize=9)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(tags) :]:
-        ax.axis("off")
-    fig.suptitle(title, fontsize=10)
-    fig.supxlabel("iteration", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return tags
 
 
 def main() -> None:

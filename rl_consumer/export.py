@@ -112,9 +112,12 @@ def _write_onnx_metadata(path: Path, meta: dict) -> None:
     says how to drive a robot with it."""
     import onnx
 
-    model = onnx.load(str(path))
+    model = onnx.load(str(path))  # with the weights the exporter may have written beside it
     onnx.helper.set_model_props(model, {key: json.dumps(value) for key, value in meta.items()})
-    onnx.save(model, str(path))
+    onnx.save(model, str(path))  # one self-contained file: the policy is small
+    stale = path.with_name(path.name + ".data")
+    if stale.exists():
+        stale.unlink()
 
 
 def onnx_torch_difference(onnx_path: str | Path, policy: torch.nn.Module, obs: torch.Tensor) -> float:

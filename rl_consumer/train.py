@@ -75,6 +75,17 @@ def make_config(args: argparse.Namespace) -> TrainConfig:
     cfg.env.commands.interpolate = args.interpolate
     if args.hidden_dims is not None:
         cfg.policy.hidden_dims = tuple(args.hidden_dims)
+    _apply_overrides(cfg, args)
+    cfg.iterations = args.iterations
+    cfg.num_steps_per_env = args.steps_per_env
+    cfg.save_interval = args.save_interval
+    cfg.log_dir = str(args.log_dir)
+    cfg.run_name = args.run_name or f"{args.recipe}_{'tracking_only' if args.no_clf_decay else 'clf'}"
+    return cfg
+
+
+def _apply_overrides(cfg: TrainConfig, args: argparse.Namespace) -> None:
+    """The learning-setting flags given (not None) over the recipe's values."""
     overrides = [
         (cfg.policy, "init_std", args.init_std),
         (cfg.ppo, "entropy_coef", args.entropy_coef),
@@ -90,12 +101,6 @@ def make_config(args: argparse.Namespace) -> TrainConfig:
         cfg.env.rewards.clf.eta_max, cfg.env.rewards.clf.eta_dot_max = args.clf_width, 2 * args.clf_width
     if args.action_scale is not None:
         cfg.env.actions = dataclasses.replace(cfg.env.actions, scale=args.action_scale)
-    cfg.iterations = args.iterations
-    cfg.num_steps_per_env = args.steps_per_env
-    cfg.save_interval = args.save_interval
-    cfg.log_dir = str(args.log_dir)
-    cfg.run_name = args.run_name or f"{args.recipe}_{'tracking_only' if args.no_clf_decay else 'clf'}"
-    return cfg
 
 
 def run_dir(cfg: TrainConfig) -> Path:
@@ -144,15 +149,24 @@ def latest_checkpoint(path: str | Path) -> Path:
     return models[-1]
 
 
-def resume_config(path: str | Path, iterations: int, threads: int) -> tuple[TrainConfig, Path]:
+# settings a resumed run may change, as a curriculum does (its config.json then says what it trains with now)
+RESUME_OVERRIDES = ("entropy_coef", "desired_kl", "mini_batches", "epochs", "max_clf_value", "clf_width")
+
+
+def resume_config(path: str | Path, args: argparse.Namespace) -> tuple[TrainConfig, Path]:
     """The config of the run that ``path`` (a run directory or one of its checkpoints) belongs to, set to train
-    ``iterations`` more, and the checkpoint to continue from. A run is resumed as it was configured: the recipe,
-    the env and PPO settings come from its config.json, not from the command line; only the physics ``threads``
-    (a property of the machine it now runs on) are taken from it."""
+    ``args.iterations`` more, and the checkpoint to continue from. A run is resumed as it was configured (recipe,
+    env and PPO settings from its config.json), except for the physics threads (a property of the machine it now
+    runs on) and the learning settings in RESUME_OVERRIDES given on the command line, which are printed."""
     checkpoint = latest_checkpoint(path)
     cfg = load_run_config(checkpoint.parent)
-    cfg.iterations = iterations
-    cfg.env.sim.num_threads = threads
+    cfg.iterations = args.iterations
+    cfg.env.sim.num_threads = args.threads
+    changed = {name: getattr(args, name) for name in RESUME_OVERRIDES if getattr(args, name, None) is not None}
+    if changed:  # the policy's initial std and the action scale are the trained policy's: not changed here
+        given = {**dict.fromkeys(RESUME_OVERRIDES), **changed}
+        _apply_overrides(cfg, argparse.Namespace(init_std=None, action_scale=None, **given))
+        print("changed on resume: " + ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in changed.items()))
     return cfg, checkpoint
 
 
@@ -160,7 +174,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     try:
         if args.resume:
-            cfg, checkpoint = resume_config(args.resume, args.iterations, args.threads)
+            cfg, checkpoint = resume_config(args.resume, args)
             train(cfg, resume=str(checkpoint), log_dir=checkpoint.parent)
             return
         train(make_config(args), resume=None)

@@ -188,3 +188,13 @@ def test_resume_a_run_directory_continues_its_iterations_optimizer_and_log(run_d
 def test_resume_of_a_folder_without_a_run_is_a_named_error(tmp_path):
     done = _run(["rl_consumer/train.py", "--resume", str(tmp_path), "--iterations", "1"])
     assert done.returncode == 2 and "no model_*.pt" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_resume_keeps_the_runs_config_but_for_the_learning_settings_given(run_dir):
+    from rl_consumer.train import parse_args, resume_config
+
+    args = parse_args(["--resume", str(run_dir), "--iterations", "7", "--clf-width", "3", "--num-envs", "64"])
+    cfg, checkpoint = resume_config(args.resume, args)
+    assert checkpoint == run_dir / "model_1.pt" and cfg.iterations == 7
+    assert cfg.env.rewards.clf.eta_max == 3 and cfg.env.rewards.clf.eta_dot_max == 6  # a curriculum step
+    assert cfg.env.num_envs == 4  # the run's own batch: the checkpoint's optimizer and rollout sizes go with it
