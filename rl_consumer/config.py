@@ -92,6 +92,7 @@ class RewardWeights:
     holonomic_position: float = 4.0
     holonomic_velocity: float = 2.0
     contact: float = 3.0
+    velocity_tracking: float = 0.0  # ours, not in the paper (0 there): exp(-(v_x - v_cmd)² / σ²)
 
 
 @dataclass
@@ -124,6 +125,7 @@ class RewardConfig:
     sigma_position: float = 0.05  # m, holonomic position kernel (ours)
     sigma_velocity: float = 0.5  # holonomic velocity kernel on the 6-D stance-foot twist (ours)
     sigma_contact: float = 100.0  # N, flight contact-force kernel (ours)
+    sigma_speed: float = 0.25  # m/s, forward-speed kernel of the (ours) velocity_tracking term
 
 
 @dataclass
@@ -257,9 +259,12 @@ def _paper(cfg: TrainConfig) -> None:
 
 def _residual(cfg: TrainConfig) -> None:
     """Ours, for 2 CPU cores: the library's joint trajectory with its torques is the zero action, so the policy
-    learns only feedback. Episodes start on the gait (any phase, q and v), straight commands over the speeds the
-    evaluation asks for, exploration scaled to what a running robot tolerates (std 0.3 of half the paper's
-    action scale, no entropy bonus to hold it up), a network and batch sized for 128 environments."""
+    learns only feedback, starting from exactly the reference (a zero output layer). Episodes start on the gait
+    (any phase, q and v), straight commands over the speeds the evaluation asks for, exploration of half the
+    paper's action scale at std 0.5 (the reference played with that noise falls no sooner than without it) and no
+    entropy bonus to hold it up, a network and batch sized for 128 environments. On 2 cores the update size
+    decides: at the paper's KL target of 0.01 with 4 mini-batches the adaptive learning rate sat on its 1e-5 floor
+    and nothing was learned; a target of 0.03 with 2 mini-batches of 1536 samples learns (rl_consumer/README.md)."""
     env = cfg.env
     env.num_envs = 128
     env.actions = ActionConfig(mode="residual", scale=0.5, feedforward=True)
@@ -268,9 +273,11 @@ def _residual(cfg: TrainConfig) -> None:
     env.commands.lateral_probability = env.commands.yaw_probability = 0.0
     env.commands.straight_running_fraction = 0.0
     cfg.policy.hidden_dims = (256, 256, 128)
-    cfg.policy.init_std = 0.3
+    cfg.policy.init_std = 0.5
     cfg.policy.zero_output = True
     cfg.ppo.entropy_coef = 0.0
+    cfg.ppo.desired_kl = 0.03
+    cfg.ppo.num_mini_batches = 2
 
 
 RECIPES = {"paper": _paper, "residual": _residual}

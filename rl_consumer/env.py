@@ -385,6 +385,7 @@ class G1RunEnv(VecEnv):
         stance_site = torch.where(ref.right, self.task.foot_sites[1], self.task.foot_sites[0])
         rows = torch.arange(self.num_envs)
         q, qd = state.qpos[:, 7:], state.qvel[:, 6:]
+        vx = (state.base_rot[:, :, 0] * state.qvel[:, 0:3]).sum(1)  # forward speed in the base frame
         inputs = RewardInputs(
             V=V,
             V_dot=V_dot,
@@ -401,6 +402,8 @@ class G1RunEnv(VecEnv):
             joint_pos=q,
             joint_lower=self.joint_lower,
             joint_upper=self.joint_upper,
+            vx=vx,
+            vx_command=self.commands.vx,
         )
         clf = self.clf
         terms = reward_terms(self.cfg.rewards, clf.sigma_v, clf.sigma_vdot, clf.decay_rate, inputs)
@@ -408,7 +411,6 @@ class G1RunEnv(VecEnv):
         reward = stacked.sum(dim=0)
         means = stacked.mean(dim=1)
         running = ~self.commands.standing
-        vx = (state.base_rot[:, :, 0] * state.qvel[:, 0:3]).sum(1)  # forward speed in the base frame
         log: dict = {f"Reward/{k}": mean for k, mean in zip(terms, means.unbind(), strict=True)}
         log["Metrics/V"] = V.mean()
         log["Metrics/clf_decay_violation"] = ((V_dot + clf.decay_rate * V) > 0).float().mean()

@@ -84,6 +84,13 @@ class RewardInputs:
     joint_pos: torch.Tensor  # [N, nu]
     joint_lower: torch.Tensor  # [nu]
     joint_upper: torch.Tensor  # [nu]
+    vx: torch.Tensor  # [N] forward speed in the base frame
+    vx_command: torch.Tensor  # [N]
+
+
+def velocity_tracking(vx: torch.Tensor, vx_command: torch.Tensor, sigma: float) -> torch.Tensor:
+    """exp(−(v_x − v_cmd)² / σ²): the forward speed asked for, which the CLF's COM-rate rows only weigh among 27."""
+    return torch.exp(-((vx - vx_command) ** 2) / sigma**2)
 
 
 def reward_terms(cfg: RewardConfig, sigma_v: float, sigma_vdot: float, decay_rate: float, x: RewardInputs):
@@ -105,4 +112,5 @@ def reward_terms(cfg: RewardConfig, sigma_v: float, sigma_vdot: float, decay_rat
         "action_rate": -w.action_rate * action_rate(x.action, x.prev_action),
         "joint_limit": -w.joint_limit * joint_limit_excess(x.joint_pos, x.joint_lower, x.joint_upper),
         "torque_limit": -w.torque_limit * torque_limit_excess(x.tau_demand, x.tau_limit),
+        "velocity_tracking": w.velocity_tracking * velocity_tracking(x.vx, x.vx_command, cfg.sigma_speed),
     }

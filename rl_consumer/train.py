@@ -56,6 +56,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--max-clf-value", type=float, default=None, help="end an episode whose V exceeds this")
     p.add_argument("--clf-width", type=float, default=None, metavar="ETA_MAX",
                    help="the CLF kernels' error scale η_max, η̇_max = 2 η_max (smaller: tracking weighs more)")
+    p.add_argument("--velocity-reward", type=float, default=None, metavar="WEIGHT",
+                   help="weight of the (ours, not the paper's) forward-speed tracking reward")  # fmt: skip
     args = p.parse_args(argv)
     check_train_arguments(args)
     return args
@@ -97,6 +99,8 @@ def _apply_overrides(cfg: TrainConfig, args: argparse.Namespace) -> None:
     for section, name, value in overrides:
         if value is not None:
             setattr(section, name, value)
+    if args.velocity_reward is not None:
+        cfg.env.rewards.weights.velocity_tracking = args.velocity_reward
     if args.clf_width is not None:
         cfg.env.rewards.clf.eta_max, cfg.env.rewards.clf.eta_dot_max = args.clf_width, 2 * args.clf_width
     if args.action_scale is not None:
@@ -150,7 +154,9 @@ def latest_checkpoint(path: str | Path) -> Path:
 
 
 # settings a resumed run may change, as a curriculum does (its config.json then says what it trains with now)
-RESUME_OVERRIDES = ("entropy_coef", "desired_kl", "mini_batches", "epochs", "max_clf_value", "clf_width")
+RESUME_OVERRIDES = (
+    "entropy_coef", "desired_kl", "mini_batches", "epochs", "max_clf_value", "clf_width", "velocity_reward",
+)  # fmt: skip
 
 
 def resume_config(path: str | Path, args: argparse.Namespace) -> tuple[TrainConfig, Path]:

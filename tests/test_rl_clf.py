@@ -101,6 +101,8 @@ def _inputs(in_flight: bool) -> rewards.RewardInputs:
         joint_pos=torch.zeros(n, nu),
         joint_lower=-torch.ones(nu),
         joint_upper=torch.ones(nu),
+        vx=torch.tensor([1.75]),
+        vx_command=torch.tensor([2.0]),
     )
 
 
@@ -121,6 +123,14 @@ def test_domain_terms_follow_the_reference_domain_and_the_ablation_drops_the_dec
     assert {k: v.item() for k, v in ablated.items() if k != "clf_decay"} == {
         k: v.item() for k, v in stance.items() if k != "clf_decay"
     }
+
+
+def test_velocity_tracking_is_off_in_the_papers_table_and_a_gaussian_of_the_speed_error():
+    cfg = RewardConfig()
+    assert rewards.reward_terms(cfg, 1.0, 10.0, 0.5, _inputs(in_flight=False))["velocity_tracking"].item() == 0.0
+    cfg.weights.velocity_tracking = 2.0
+    term = rewards.reward_terms(cfg, 1.0, 10.0, 0.5, _inputs(in_flight=False))["velocity_tracking"].item()
+    assert term == pytest.approx(2.0 * np.exp(-(0.25**2) / cfg.sigma_speed**2))
 
 
 def test_block_evaluation_equals_the_dense_form(clf):
