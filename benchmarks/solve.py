@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from hybridopt.gaitlib import GaitLibrary
-from hybridopt.solve.continuation import solve_library
+from hybridopt.solve.cluster import engine
+from hybridopt.solve.graph import solve_library, solve_on_cluster
 from hybridopt.solve.library import build
 from hybridopt.solve.seed import seed_from_library
 
@@ -46,14 +47,21 @@ def parse_option(text: str):
     return key, value
 
 
-def run_once(problem: Path, ipopt: dict, start_from: Path | None = None) -> dict:
+def run_once(problem: Path, ipopt: dict, start_from: Path | None = None, cluster: bool = False) -> dict:
+    """One solve of the library: in this process, or with ``cluster`` on a local Dask cluster as `hybridopt solve`
+    runs it (its start-up counted in the wall time; the workers' builds in the NLP build)."""
     began = time.perf_counter()
     _, config, tr = build(problem)
     start = None
     if start_from is not None:
         start = (seed_from_library(tr, GaitLibrary.open(start_from), config.speeds[0])[0], str(start_from))
     transcribe_s = time.perf_counter() - began
-    report = solve_library(tr, list(config.speeds), {**config.ipopt, **ipopt}, log=None, start=start)
+    options = {**config.ipopt, **ipopt}
+    if cluster:
+        with engine() as client:
+            report, _ = solve_on_cluster(client, config, list(config.speeds), options, log=None, start=start)
+    else:
+        report = solve_library(tr, list(config.speeds), options, log=None, start=start)
     times = np.array(report.solve_times_s)
     return {
         "cold_start_s": report.cold_start_s,
@@ -168,10 +176,10 @@ def main() -> None:
           f"{100 * run['linear_algebra_share']:.0f}%")  # fmt: skip
     print(f"ratio to TROPIC's published average: {run['mean_s'] / 1.5:.3f} (different machine and linear solver)")
     if args.g1:
-        print_g1(run_once(ROOT / "robots/g1/run.yaml", ipopt))
+        print_g1(run_once(ROOT / "robots/g1/run.yaml", ipopt, cluster=True))
         if args.g1_start_from:
             start_from = Path(args.g1_start_from)
-            print_g1_restart(run_once(ROOT / "robots/g1/run.yaml", ipopt, start_from), start_from)
+            print_g1_restart(run_once(ROOT / "robots/g1/run.yaml", ipopt, start_from, cluster=True), start_from)
 
 
 if __name__ == "__main__":

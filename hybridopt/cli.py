@@ -27,7 +27,15 @@ def _cmd_model(args: argparse.Namespace) -> int:
 def _cmd_solve(args: argparse.Namespace) -> int:
     from hybridopt.solve.library import solve_problem
 
-    solve_problem(args.config, output=args.output, speeds=args.speeds, start_from=args.start_from, replace=args.replace)
+    solve_problem(
+        args.config,
+        output=args.output,
+        speeds=args.speeds,
+        start_from=args.start_from,
+        replace=args.replace,
+        scheduler=args.scheduler,
+        n_workers=args.workers,
+    )
     return 0
 
 
@@ -181,7 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
         "solve",
         help="solve a gait library from a problem file and write it as HDF5",
         description="Solve every speed of CONFIG.yaml by warm-started continuation (one NLP build) and write the "
-        "gait library atomically; nothing is written if any gait fails.",
+        "gait library atomically; nothing is written if any gait fails. The solves run on Dask distributed: a "
+        "local cluster started for the solve (one worker process per core), or an existing one (--scheduler).",
     )
     solve.add_argument("config", help="problem file, e.g. robots/rabbit/walk.yaml")
     solve.add_argument("-o", "--output", help="output .h5 (default: the problem file's 'output')")
@@ -203,6 +212,17 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LIBRARY.h5",
         help="start the first speed from the nearest gait of this library (same robot, domains, nodes and outputs; "
         "e.g. the previous output after editing costs or bounds) instead of the cold start",
+    )
+    solve.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="solve on the Dask cluster of this scheduler (e.g. tcp://HOST:8786; its workers need hybridopt and the "
+        "problem files at the same paths) instead of a local cluster",
+    )
+    solve.add_argument(
+        "--workers",
+        type=_positive_int,
+        help="worker processes of the local cluster (default: one per usable core); ignored with --scheduler",
     )
     solve.set_defaults(func=_cmd_solve)
 

@@ -12,7 +12,7 @@ import pytest
 
 from hybridopt.gaitlib import write_library
 from hybridopt.model.robot import load_robot
-from hybridopt.solve.continuation import solve_library
+from hybridopt.solve.graph import solve_library
 from hybridopt.solve.library import build, library_header
 from hybridopt.verify import check_gait, verify_library
 

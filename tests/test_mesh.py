@@ -57,7 +57,7 @@ def test_a_vector_of_another_problem_is_refused(rabbit):
 def test_a_relaxed_stage_on_a_coarse_mesh_starts_the_full_problem(rabbit):
     """RABBIT running with its relaxed stage on 10 + 6 intervals instead of 20 + 12: the stage's motion arrives on
     the problem's mesh, and the full problem converges from it to the optimum it reaches from the fine stage."""
-    from hybridopt.solve.continuation import solve_library
+    from hybridopt.solve.graph import solve_library
 
     _, config, tr = build(RABBIT_RUN)
     fine = dataclasses.replace(config, cold_start="relaxed")
@@ -77,7 +77,7 @@ def test_a_full_problem_that_fails_from_the_coarse_stage_retries_from_the_proble
     mesh led nowhere in 300 iterations): where the coarse stage's start does not converge, the stage is solved again
     on the problem's own mesh, and the gait comes from there."""
     from hybridopt.solve import nlp
-    from hybridopt.solve.continuation import solve_library
+    from hybridopt.solve.graph import solve_library
 
     _, config, tr = build(RABBIT_RUN)
     tr.config = dataclasses.replace(config, cold_start="relaxed", relaxed_intervals={"single_support": 10, "flight": 6})

@@ -167,7 +167,7 @@ def test_standing_pose_is_static_and_stored_with_the_library(tmp_path: Path):
     assert [c.name for c in checks] == ["v0_600", "standing"]
     assert all(c.ok for c in checks), [(c.name, c.failures) for c in checks]
     # the worker computed what the parent computes
-    from hybridopt.solve.continuation import solve_library
+    from hybridopt.solve.graph import solve_library
     from hybridopt.solve.library import build
 
     _, config, tr = build(tmp_path / "stand.yaml")
@@ -179,7 +179,7 @@ def test_standing_pose_is_static_and_stored_with_the_library(tmp_path: Path):
 def test_standing_pose_with_other_outputs_is_refused_before_anything_is_solved(tmp_path: Path, monkeypatch):
     from hybridopt.solve import library
 
-    monkeypatch.setattr(library, "solve_library", lambda *a, **k: pytest.fail("solved before checking"))
+    monkeypatch.setattr(library, "solve_on_cluster", lambda *a, **k: pytest.fail("solved before checking"))
     walk = _walk_with_standing(tmp_path, STAND.replace("joint: right_hip", "joint: right_knee"))
     with pytest.raises(ValueError, match="the standing pose must have the library's outputs"):
         solve_problem(walk, speeds=[0.6], log=io.StringIO())

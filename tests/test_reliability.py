@@ -65,8 +65,8 @@ def _gone(pid: int, within_s: float) -> bool:
 # ------------------------------------------------------------------------------------ 1. interrupts
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_stop_request_stops_the_solve_and_leaves_the_old_library(tmp_path: Path, sig: int, code: int):
-    """`kill -INT` or `kill -TERM` a few gaits into a long RABBIT continuation: exit 130 / 143 within a second or
-    two, the old library byte for byte as it was, nothing else left in the directory."""
+    """`kill -INT` or `kill -TERM` a few gaits into a long RABBIT continuation: exit 130 / 143 within seconds, the
+    old library byte for byte as it was, nothing else left in the directory, the local cluster's workers gone."""
     out = tmp_path / "prev.h5"
     shutil.copy(WALK_LIBRARY, out)
     before = out.read_bytes()
@@ -84,6 +84,10 @@ def test_a_stop_request_stops_the_solve_and_leaves_the_old_library(tmp_path: Pat
         if rows == 3:  # the continuation is well under way (mostly inside IPOPT)
             break
     assert rows == 3, proc.communicate()[1][-2000:]
+    import psutil
+
+    workers = psutil.Process(proc.pid).children(recursive=True)  # the local cluster's worker processes
+    assert workers
     proc.send_signal(sig)
     began = time.monotonic()
     try:
@@ -95,6 +99,7 @@ def test_a_stop_request_stops_the_solve_and_leaves_the_old_library(tmp_path: Pat
     assert ("interrupted" if sig == signal.SIGINT else "terminated") in err and "Traceback" not in err
     assert out.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["prev.h5"]  # no temporary file, no lock file
+    assert all(_gone(w.pid, 5.0) for w in workers)  # the cluster was closed: no process left behind
 
 
 def _slow_nlp():
@@ -140,19 +145,36 @@ def test_ipopt_swallowing_a_signal_is_raised_as_the_stop_it_was(sig: int):
 
 # ------------------------------------------------------------------------------------ 4. workers die with parent
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
-def test_forked_workers_die_with_their_parent(sig: int):
-    """A parent killed however it dies (SIGKILL runs no cleanup at all) takes its forked workers with it."""
+def test_local_cluster_workers_die_with_their_parent_mid_solve(sig: int):
+    """A parent killed however it dies (SIGKILL runs no cleanup at all, nor does an unhandled SIGTERM) takes the
+    workers of the local cluster it started with it, while they are inside an IPOPT solve."""
     parent = _python(
         """
-        import time
-        from hybridopt.solve.forked import ForkedTask
-        tasks = [ForkedTask(lambda _: time.sleep(120), "sleeper", nice=nice) for nice in (0, 19)]
-        print(*[t._process.pid for t in tasks], flush=True)
-        time.sleep(120)
+        import os, time
+        import casadi as ca
+        import numpy as np
+        from hybridopt.solve.cluster import engine
+
+        def spin():  # IPOPT on a problem it never finishes: the worker sits in CasADi's C code
+            n = 2000
+            x = ca.SX.sym("x", n)
+            f = 100 * ca.sumsqr(x[1:] - x[:-1] ** 2) + ca.sumsqr(1 - x[:-1])
+            options = {"max_iter": 10**8, "tol": 1e-30, "hessian_approximation": "limited-memory", "print_level": 0,
+                       "sb": "yes"}
+            solver = ca.nlpsol("slow", "ipopt", {"x": x, "f": f}, {"ipopt": options, "print_time": False})
+            solver(x0=np.random.default_rng(0).uniform(0, 3, n))
+
+        with engine(n_workers=2) as client:
+            workers = client.run(os.getpid)
+            futures = [client.submit(spin, pure=False, workers=[w]) for w in workers]
+            time.sleep(3)
+            print("workers", *workers.values(), flush=True)
+            time.sleep(120)
         """
     )
     try:
-        children = [int(pid) for pid in parent.stdout.readline().split()]  # type: ignore[union-attr]
+        line = next((line for line in parent.stdout if line.startswith("workers")), "")  # type: ignore[union-attr]
+        children = [int(pid) for pid in line.split()[1:]]
         assert len(children) == 2, parent.stderr.read()  # type: ignore[union-attr]
         assert not any(_gone(pid, 0.2) for pid in children)
         parent.send_signal(sig)

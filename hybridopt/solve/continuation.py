@@ -1,23 +1,21 @@
-"""Warm-started continuation over speed: one NLP build, each gait starts from its neighbour's solution.
+"""Warm-started continuation over speed, the numerics of one step: a cold (or relaxed, or stored) start of the first
+gait, and each later gait from a neighbour's solution. Which neighbour, and where each step runs, is the
+continuation graph's business (:mod:`hybridopt.solve.graph`); nothing here schedules.
 
-The first speed is solved from the initial-guess builder; every next speed starts from the previous solution:
+The first speed is solved from the initial-guess builder; every next speed starts from a neighbour's solution:
 its primal point (the default: on the RABBIT library a plain primal warm start beat IPOPT's multiplier warm start),
 or with ``warm_start: multipliers`` its multipliers too, IPOPT started warm (what the G1 library needs). The cost and
 step length of the family are watched, because continuation can jump to another local optimum. With ``period:
 constant`` every gait after the first keeps the first one's half-gait duration (speed then changes through the step
 length alone, as the paper builds its library); with a number, every gait has that duration. A warm start that
-fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start. On more than
-one core, a relaxed cold start runs its first stage in a worker process during the NLP build
-(:data:`PARALLEL_COLD_START`), and with ``continuation: interleaved`` or ``split`` the gaits after it are walked as
-two chains, the second in a worker where that pays (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`): the same gaits either way.
+fails is retried through speeds halfway to its neighbour (:data:`BRIDGE_DEPTH`) before a cold start. A relaxed cold
+start's first stage needs no full NLP (:meth:`ContinuationProblem.relaxed_stage`), so it can run elsewhere while
+the NLP is built and be handed to :meth:`ContinuationProblem.first`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import io
-import itertools
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,8 +24,7 @@ from typing import TextIO
 import numpy as np
 
 from hybridopt.gaitlib import GaitData
-from hybridopt.solve.forked import ForkedTask, Post, can_fork, usable_cores
-from hybridopt.solve.initial_guess import fitted_to, initial_guess, relaxed_solution
+from hybridopt.solve.initial_guess import RelaxedStart, fitted_to, initial_guess, relaxed_solution
 from hybridopt.solve.nlp import NLPSolver, SolveError, SolveResult
 from hybridopt.solve.solution import extract_gait
 from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -47,7 +44,7 @@ class ContinuationReport:
     relaxed_stage_s: float = 0.0
     relaxed_build_s: float = 0.0  # of it, the relaxed NLP's build, and its IPOPT iterations
     relaxed_iterations: int = 0
-    # the gaits after the first, from its end to the last one's: with two chains less than their solve times' sum
+    # the gaits after the first, from its end to the last one's: with parallel chains less than their solve times' sum
     continuation_wall_s: float = 0.0
     n_variables: int = 0
     n_constraints: int = 0
@@ -85,20 +82,6 @@ WARM_MAX_ITER = 250
 # stage is solved again on the problem's own mesh. From the G1's coarse stages it took 59 to 213 (one mesh that the
 # G1 problem does not use, 9 + 9 intervals, did not converge in 300); from its stage on its own mesh 93
 COARSE_START_MAX_ITER = 250
-# A relaxed cold start's first stage needs only the robot and the problem, not the full NLP: it runs in a forked
-# worker while the parent builds the full NLP's derivatives. Both are single-threaded (G1: a 47 s build beside a 50 s
-# relaxed stage), so on two cores the build drops out of the library's wall time; the worker computes what the
-# parent would have, bit for bit. False: the relaxed stage runs in the parent, after the build.
-PARALLEL_COLD_START = True
-# After the first gait, an interleaved or split continuation walks two chains (:func:`_chains`); where solves take
-# seconds and there are two cores, the second runs in a forked worker, else after the first in this process (the
-# same gaits, bit for bit: cheaper solves are not worth a process)
-PARALLEL_CHAINS_MIN_SOLVE_S = 1.0
-
-
-def _parallel() -> bool:
-    """A worker process pays: it can be forked and gets a core of its own."""
-    return can_fork() and usable_cores() > 1
 
 
 def _accumulate(first: SolveResult, second: SolveResult) -> SolveResult:
@@ -143,109 +126,105 @@ def homotopy_solve(
     return total
 
 
-def solve_library(
-    tr: GaitTranscription,
-    speeds: list[float],
-    ipopt: dict | None = None,
-    log: TextIO | str | None = "stdout",
-    guess: Callable[[GaitTranscription, float], np.ndarray] = initial_guess,
-    start: tuple[np.ndarray, str] | None = None,
-) -> ContinuationReport:
-    """Solve every speed in order; raise :class:`SolveError` (naming gait, groups and nodes) on the first failure.
+class ContinuationProblem:
+    """One process's built problem: the transcription, its NLP solver (built on first use: the expensive part) and
+    the stepper that reaches a speed. A worker keeps one and solves every task it is given with it."""
 
-    ``log`` receives the progress table: "stdout" (the default, looked up at call time), a stream, or None.
-    ``start`` (a decision vector and where it came from, see :mod:`hybridopt.solve.seed`) replaces the cold start
-    of the first speed; if IPOPT does not converge from it, the cold start follows. After the first speed an
-    ``interleaved`` or ``split`` continuation walks two chains, on two cores where that pays
-    (:data:`PARALLEL_CHAINS_MIN_SOLVE_S`)."""
-    log = sys.stdout if log == "stdout" else log
-    began = time.perf_counter()
-    # the half-gait duration every solve is held to (None: free); a "constant" period is the first gait's
-    period: float | None = tr.config.period if isinstance(tr.config.period, float) else None
-    relaxed = tr.config.cold_start in ("relaxed", "homotopy") and guess is initial_guess
-    # the first gait's relaxed stage does not need the full NLP: it runs in a worker while the NLP is built
-    background = (
-        ForkedTask(lambda _: relaxed_solution(tr, speeds[0], ipopt, period), "relaxed start")
-        if relaxed and start is None and speeds and PARALLEL_COLD_START and _parallel()
-        else None
-    )
-    try:  # until the first gait is solved: a worker whose start was not taken is stopped
-        solver = NLPSolver(tr.nlp, ipopt)
-        report = ContinuationReport(
-            build_time_s=solver.build_time_s, n_variables=tr.nlp.n_variables, n_constraints=tr.nlp.n_constraints
-        )
-        if log:
-            print(
-                f"{tr.config.name}: {tr.nlp.n_variables} variables, {tr.nlp.n_constraints} constraints, "
-                f"NLP build {solver.build_time_s:.2f} s",
-                file=log,
-            )
-            print(HEADER, file=log)
-        if relaxed:
+    def __init__(
+        self,
+        tr: GaitTranscription,
+        ipopt: dict | None = None,
+        guess: Callable[[GaitTranscription, float], np.ndarray] = initial_guess,
+    ):
+        self.tr = tr
+        self.ipopt = ipopt
+        self.relaxed = tr.config.cold_start in ("relaxed", "homotopy") and guess is initial_guess
+        self._plain_guess = guess
+        self._solver: NLPSolver | None = None
+        self._stepper: _Stepper | None = None
+        # the relaxed stage handed to :meth:`first`, taken for the first speed's guess on the coarse mesh
+        self._given_stage: tuple[float, RelaxedStart] | None = None
+        self._first_stage: RelaxedStart | None = None
 
-            def guess(
-                tr: GaitTranscription, speed: float, period: float | None, out: TextIO, coarse_mesh: bool = True
-            ) -> np.ndarray:
-                nonlocal background
-                where = ""
-                if background is not None and speed == speeds[0] and coarse_mesh:
-                    stage, background, where = background.result(), None, ", in a worker beside the NLP build"
-                else:
-                    stage = relaxed_solution(tr, speed, ipopt, period, coarse_mesh)
-                if not report.relaxed_stage_s:  # the first gait's
-                    report.relaxed_stage_s, report.relaxed_build_s = stage.seconds, stage.build_s
-                    report.relaxed_iterations = stage.iterations
-                print(stage.summary + where, file=out)
-                return fitted_to(tr, stage.x)
+    @property
+    def initial_period(self) -> float | None:
+        """The half-gait duration the first gait is held to (None: free)."""
+        return self.tr.config.period if isinstance(self.tr.config.period, float) else None
 
+    @property
+    def solver(self) -> NLPSolver:
+        if self._solver is None:
+            self._solver = NLPSolver(self.tr.nlp, self.ipopt)
+        return self._solver
+
+    @property
+    def built(self) -> bool:
+        return self._solver is not None
+
+    def relaxed_stage(self, speed: float) -> RelaxedStart:
+        """The relaxed cold start's first stage at ``speed``: it needs the problem, not the full NLP."""
+        return relaxed_solution(self.tr, speed, self.ipopt, self.initial_period)
+
+    def _guess(
+        self, tr: GaitTranscription, speed: float, period: float | None, out: TextIO, coarse_mesh: bool = True
+    ) -> np.ndarray:
+        if not self.relaxed:
+            return self._plain_guess(tr, speed)
+        where = ""
+        given, self._given_stage = self._given_stage, None
+        if given is not None and given[0] == speed and coarse_mesh:
+            stage, where = given[1], ", in a worker beside the NLP build"
         else:
-            plain_guess = guess
+            stage = relaxed_solution(tr, speed, self.ipopt, period, coarse_mesh)
+        if self._first_stage is None:
+            self._first_stage = stage
+        print(stage.summary + where, file=out)
+        return fitted_to(tr, stage.x)
 
-            def guess(
-                tr: GaitTranscription, speed: float, period: float | None, out: TextIO, coarse_mesh: bool = True
-            ) -> np.ndarray:
-                return plain_guess(tr, speed)
+    @property
+    def stepper(self) -> _Stepper:
+        if self._stepper is None:
+            self._stepper = _Stepper(
+                self.tr, self.solver, self._guess, None, self.tr.config.warm_start == "multipliers", self.relaxed
+            )
+        return self._stepper
 
-        stepper = _Stepper(tr, solver, guess, period, tr.config.warm_start == "multipliers", relaxed)
-        table = _Table(log)
-        first = stepper.first(speeds[0], start, log) if speeds else None
-    finally:
-        if background is not None:
-            background.cancel()
-    if first is not None:
-        report.cold_start_s = first.cold_start_s
-        table.add(first)
-        table.raise_first_failure()
-        if tr.config.period == "constant" and stepper.period is None:
-            stepper.period = first.gait.step_duration  # every later gait keeps it: speed changes through step length
-        rest = list(enumerate(speeds))[1:]
-        chains_began = time.perf_counter()
-        if tr.config.continuation == "sequential" or len(rest) < 2:
-            stepper.chain(first, rest, table.add)
-        else:  # the problem's two chains, whatever the machine: where they run changes the wall time, not the gaits
-            fork = first.result.solve_time_s >= PARALLEL_CHAINS_MIN_SOLVE_S and _parallel()
-            _two_chains(stepper, first, *_chains(tr.config.continuation, rest), table, fork)
-        table.raise_first_failure()
-        report.continuation_wall_s = time.perf_counter() - chains_began
-    for step in table.steps():
-        report.gaits[gait_name(step.speed)] = step.gait
-        report.solve_times_s.append(step.result.solve_time_s)
-        report.function_times_s.append(step.result.function_time_s)
-        report.iterations.append(step.result.iterations)
-    report.wall_time_s = time.perf_counter() - began
-    if log and speeds:
-        times = np.array(report.solve_times_s)
-        print(
-            f"{len(speeds)} gaits: solve mean {times.mean():.3f} s, max {times.max():.3f} s, total "
-            f"{times.sum():.2f} s; wall time with build {report.wall_time_s:.2f} s",
-            file=log,
-        )
-    return report
+    def first(
+        self,
+        speed: float,
+        start: tuple[np.ndarray, str] | None = None,
+        stage: RelaxedStart | None = None,
+        log: TextIO | None = None,
+    ) -> GaitStep:
+        """The first gait (index 0): from ``start`` (a stored gait) if it converges, else the cold start, whose
+        relaxed stage is ``stage`` when one was solved elsewhere. Progress lines go to ``log`` as they come and
+        are kept in the step too when ``log`` is None."""
+        self._given_stage = (speed, stage) if stage is not None else None
+        self._first_stage = None
+        stepper = self.stepper
+        stepper.period = self.initial_period
+        step = stepper.first(speed, start, log)
+        self._given_stage = None
+        if self._first_stage is not None:
+            step.relaxed_stage_s = self._first_stage.seconds
+            step.relaxed_build_s = self._first_stage.build_s
+            step.relaxed_iterations = self._first_stage.iterations
+        # every later gait keeps a constant period: speed then changes through the step length
+        if self.tr.config.period == "constant" and step.period is None and step.gait is not None:
+            step.period = step.gait.step_duration
+        return step
+
+    def warm(self, index: int, speed: float, previous: GaitStep) -> GaitStep:
+        """The gait at ``speed`` from the solution of ``previous``, its neighbour in the continuation graph."""
+        stepper = self.stepper
+        stepper.period = previous.period
+        return stepper.step(index, speed, previous)
 
 
 @dataclass
 class GaitStep:
-    """One speed of the continuation: its solve, its gait (None if it failed) and the progress lines it wrote."""
+    """One speed of the continuation: its solve, its gait (None if it failed) and the progress lines it wrote;
+    what travels between processes (decision vector and multipliers inside ``result``, and the gait)."""
 
     index: int
     speed: float
@@ -253,12 +232,17 @@ class GaitStep:
     gait: GaitData | None
     lines: list[str]
     cold_start_s: float = 0.0
+    period: float | None = None  # the half-gait duration its solve was held to, which warm steps from it keep
+    # the first gait's relaxed stage: build + solve, of it the build, and its IPOPT iterations
+    relaxed_stage_s: float = 0.0
+    relaxed_build_s: float = 0.0
+    relaxed_iterations: int = 0
 
 
 @dataclass
 class _Stepper:
     """How one speed is reached: the first from the stored start or the cold start, every other from a
-    neighbour's solution, with the bridges and retries of :func:`solve_library`."""
+    neighbour's solution, with the bridges and retries of :class:`ContinuationProblem`."""
 
     tr: GaitTranscription
     solver: NLPSolver
@@ -270,8 +254,8 @@ class _Stepper:
     fitted_start: bool = False  # the guess is the relaxed stage's solution with curves fitted to it
 
     def first(self, speed: float, start: tuple[np.ndarray, str] | None, log: TextIO | None) -> GaitStep:
-        """The first speed, its progress lines written to ``log`` as they come (it runs in this process)."""
-        out = _LiveLines(log)
+        """The first speed, its progress lines written to ``log`` as they come (kept in the step without one)."""
+        out = _LiveLines(log) if log else io.StringIO()
         bounds = self.tr.bounds(self.solver.bounds, self.period)
         seeded = None
         if start is not None:
@@ -290,22 +274,17 @@ class _Stepper:
                 result = _accumulate(seeded, result)
         return self._step(0, speed, result, out, cold_start_s)
 
-    def chain(self, start: GaitStep, steps: list[tuple[int, float]], post: Callable[[GaitStep], None]) -> None:
-        """Each of ``steps`` (index, speed) from the one before it, the first from ``start``; stops at a failure."""
-        previous = start
-        for index, speed in steps:
-            out = io.StringIO()
-            bounds = self.tr.bounds(self.solver.bounds, self.period)
-            result = self.reach(previous.result, previous.speed, speed, bounds, BRIDGE_DEPTH, out)
-            if not result.converged and self.multipliers:  # the neighbour's multipliers misled IPOPT: its point
-                result = _accumulate(result, self.warm(previous.result, speed, bounds, multipliers=False))
-            if not result.converged:  # retry from the independent initial guess before giving up
-                result = _accumulate(result, self.cold(speed, bounds, out))
-            step = self._step(index, speed, result, out)
-            post(step)
-            if step.gait is None:
-                return
-            previous = step
+    def step(self, index: int, speed: float, previous: GaitStep) -> GaitStep:
+        """The speed ``speed`` from ``previous``'s solution: warm, through bridges, from the neighbour's point
+        alone, then from a cold start."""
+        out = io.StringIO()
+        bounds = self.tr.bounds(self.solver.bounds, self.period)
+        result = self.reach(previous.result, previous.speed, speed, bounds, BRIDGE_DEPTH, out)
+        if not result.converged and self.multipliers:  # the neighbour's multipliers misled IPOPT: its point
+            result = _accumulate(result, self.warm(previous.result, speed, bounds, multipliers=False))
+        if not result.converged:  # retry from the independent initial guess before giving up
+            result = _accumulate(result, self.cold(speed, bounds, out))
+        return self._step(index, speed, result, out)
 
     def cold(self, speed: float, bounds: dict[str, np.ndarray], out: TextIO) -> SolveResult:
         coarse = self.fitted_start and bool(self.tr.config.relaxed_intervals)
@@ -362,7 +341,7 @@ class _Stepper:
     def _step(self, index: int, speed: float, result: SolveResult, out: io.StringIO, cold_start_s: float = 0.0):
         gait = extract_gait(self.tr, result, speed) if result.converged else None
         lines = [*out.getvalue().splitlines(), _row(speed, result, gait)]
-        return GaitStep(index, speed, result, gait, lines, cold_start_s)
+        return GaitStep(index, speed, result, gait, lines, cold_start_s, self.period)
 
 
 class _LiveLines(io.StringIO):
@@ -379,8 +358,8 @@ class _LiveLines(io.StringIO):
         return len(text)
 
 
-class _Table:
-    """The progress table in speed order, whichever chain finishes a speed first, and the steps behind it."""
+class ProgressTable:
+    """The progress table in speed order, whichever task finishes a speed first, and the steps behind it."""
 
     def __init__(self, log: TextIO | None):
         self.log = log
@@ -390,7 +369,7 @@ class _Table:
         self._printed = 0
 
     def add(self, step: GaitStep) -> None:
-        """A finished step of this process's chain (or the worker's, once it has returned them)."""
+        """A finished step, from wherever it ran."""
         self._steps[step.index] = step
         self.progress(step.index, step.lines, step.gait is None)
 
@@ -425,80 +404,3 @@ class _Table:
 
     def steps(self) -> list[GaitStep]:
         return [self._steps[i] for i in sorted(self._steps)]
-
-
-class _StopChainError(Exception):
-    """A speed failed in one of the two chains: this process's chain stops."""
-
-
-def _chains(kind: str, rest: list[tuple[int, float]]) -> tuple[list[tuple[int, float]], list[tuple[int, float]]]:
-    """The speeds after the first as two chains, each walked from the first gait: (the one this process walks,
-    the one a worker walks where that pays, see :func:`solve_library`).
-
-    interleaved: every other speed in the second chain; each chain steps twice as far as the library. split: two
-    contiguous halves, the slower (the shorter, when the count is odd: its first step is a long one) second,
-    reaching its first speed in one warm step from the first gait and walking on at the library's steps. On the
-    G1 running family that long step costs a few ordinary ones: 3.0 -> 2.0 m/s took 63 iterations, 3.0 -> 1.5 m/s
-    75, each to the optimum the 0.1 m/s chain reached (objectives 455.0306 against 455.0305 and 314.6757 against
-    314.6757)."""
-    if kind == "interleaved":
-        return rest[1::2], rest[0::2]
-    half = (len(rest) + 1) // 2
-    return rest[:half], rest[half:]
-
-
-def _two_chains(
-    stepper: _Stepper,
-    first: GaitStep,
-    here: list[tuple[int, float]],
-    there: list[tuple[int, float]],
-    table: _Table,
-    fork: bool = True,
-) -> None:
-    """The steps ``here`` in this process, ``there`` in a forked worker (with ``fork``; else in this process once
-    ``here`` is done), each chain from the first gait; forked, the two run on two cores. The worker posts only
-    each step's progress lines as it goes and returns its steps (solutions, gaits) at the end. On the G1 running
-    library two interleaved chains land on the family of one chain: the same branch change near 1.7 m/s,
-    objectives equal to the printed digits except at 1.6 m/s (279.66 against 279.62). A failure is reported for
-    the first failed speed in speed order, whichever chain it was in and whenever it was seen; a chain that can
-    no longer come before it is not walked."""
-
-    def worker_chain(post: Post) -> list[GaitStep]:
-        steps: list[GaitStep] = []
-
-        def keep(step: GaitStep) -> None:
-            steps.append(step)
-            post((step.index, step.lines, step.gait is None))
-
-        stepper.chain(first, there, keep)
-        return steps
-
-    worker = ForkedTask(worker_chain, "continuation chain", fork=fork)
-    worker_indices = {i for i, _ in there}
-    following = {index: later for (index, _), (later, _) in itertools.pairwise(here)}  # this chain's next speed
-
-    def add(step: GaitStep) -> None:
-        table.add(step)
-        for message in worker.poll():
-            table.progress(*message)
-        failed = table.first_failure()
-        if failed is not None and failed < following.get(step.index, -1):  # none of this chain's later speeds
-            raise _StopChainError  # comes before it
-
-    try:
-        with contextlib.suppress(_StopChainError):
-            stepper.chain(first, here, add)
-        # wait for the worker: to its end, or until no speed before the first failure can still fail
-        while not worker.finished:
-            failed = table.first_failure()
-            if failed is not None and table.reported_below(failed):
-                break
-            for message in worker.poll(wait=True):
-                table.progress(*message)
-        failed = table.first_failure()
-        if failed is None or failed in worker_indices:  # the worker has finished, or stopped at its failure
-            for step in worker.result():
-                table.add(step)
-        table.raise_first_failure()
-    finally:
-        worker.cancel()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import sys
 from pathlib import Path
@@ -11,14 +12,12 @@ from hybridopt.config import ProblemConfig, check_against_robot, library_header,
 from hybridopt.errors import HybridoptError
 from hybridopt.gaitlib import GaitData, GaitLibrary, GaitLibraryError, LibraryHeader, library_lock, write_library
 from hybridopt.model.robot import Robot, load_robot
-from hybridopt.solve.continuation import ContinuationReport, solve_library
-from hybridopt.solve.forked import ForkedTask
+from hybridopt.solve.cluster import engine
+from hybridopt.solve.continuation import ContinuationReport
+from hybridopt.solve.graph import solve_library, solve_on_cluster
 from hybridopt.solve.seed import seed_from_library
 from hybridopt.speeds import speeds_problem
 from hybridopt.transcription.multiple_shooting import GaitTranscription
-
-# the standing pose's worker takes only CPU time the library's solve leaves idle (19: the lowest priority)
-STANDING_NICE = 19
 
 
 def build(config_path: str | Path) -> tuple[Robot, ProblemConfig, GaitTranscription]:
@@ -44,6 +43,8 @@ def solve_problem(
     log: TextIO | str | None = "stdout",
     start_from: str | Path | None = None,
     replace: bool = False,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
 ) -> tuple[Path, ContinuationReport]:
     """Solve every gait, then write the library atomically; a failure or an interrupt raises and writes nothing.
 
@@ -54,6 +55,9 @@ def solve_problem(
     ``start_from``: a gait library of the same problem layout whose gait nearest the first speed replaces the cold
     start (see :mod:`hybridopt.solve.seed`); it is read completely before anything is solved or written, so it may
     be the output file itself.
+    The gaits are solved on Dask distributed (:mod:`hybridopt.solve.graph`): the cluster at ``scheduler``
+    (``tcp://HOST:8786``), else a local cluster of ``n_workers`` processes (default one per core), started here
+    and closed before this returns or raises.
     """
     log = sys.stdout if log == "stdout" else log
     config = load_problem(config_path)
@@ -70,21 +74,19 @@ def solve_problem(
         robot = _robot_for(config)
         header = library_header(robot, config)
         kept, old_standing = _gaits_kept(path, header) if merge and path.exists() else ({}, None)
-        tr = GaitTranscription(robot, config)
         start = None
         if start_from is not None:
+            tr = GaitTranscription(robot, config)
             x0, name = seed_from_library(tr, GaitLibrary.open(start_from), speeds[0])
             start = (x0, f"{start_from}:{name}")
-        standing = _standing_in_background(config)
-        try:
-            report = solve_library(tr, speeds, config.ipopt, log=log, start=start)
-        except BaseException:
-            if standing is not None:
-                standing.cancel()
-            raise
+        standing = _standing_task(config)
+        with engine(scheduler, n_workers) as client:
+            report, standing_result = solve_on_cluster(
+                client, config, speeds, config.ipopt, log=log, start=start, side=standing
+            )
         standing_gait = None
-        if standing is not None:
-            standing_gait, text = standing.result()
+        if standing_result is not None:
+            standing_gait, text = standing_result
             if log:
                 print(text, end="", file=log)
         if standing_gait is None:
@@ -127,20 +129,21 @@ def _gaits_kept(path: Path, header: LibraryHeader) -> tuple[dict[str, GaitData],
     return {name: old.gait(name).data for name in old.names}, None if old.standing is None else old.standing.data
 
 
-def _standing_in_background(config: ProblemConfig) -> ForkedTask[tuple[GaitData, str]] | None:
-    """The standing pose (a small problem of its own) solved in a low-priority worker: it runs while the library's
-    solve leaves a core idle (while its cold start waits for the relaxed stage).
-    Its problem file is checked here first, so that a mismatch is reported before minutes of solving."""
+def _standing_task(config: ProblemConfig) -> functools.partial[tuple[GaitData, str]] | None:
+    """The standing pose (a small problem of its own) as a task of the library's solve, run at the lowest
+    priority once the first gait is solved. Its problem file is checked here first, so that a mismatch is reported
+    before minutes of solving."""
     if config.standing_file is None:
         return None
     stand_config = load_problem(config.standing_file)
     if [o.name for o in stand_config.outputs] != [o.name for o in config.outputs]:
         raise ValueError(f"{config.standing_file}: the standing pose must have the library's outputs")
+    return functools.partial(solve_standing, config.standing_file)
 
-    def solve_standing(_post) -> tuple[GaitData, str]:
-        log = io.StringIO()
-        _, _, stand_tr = build(config.standing_file)
-        stand = solve_library(stand_tr, list(stand_config.speeds), stand_config.ipopt, log=log)
-        return next(iter(stand.gaits.values())), log.getvalue()
 
-    return ForkedTask(solve_standing, "standing pose", nice=STANDING_NICE)
+def solve_standing(standing_file: str | Path) -> tuple[GaitData, str]:
+    """The standing pose of a library, solved in this process: its gait and its progress lines."""
+    log = io.StringIO()
+    _, stand_config, stand_tr = build(standing_file)
+    stand = solve_library(stand_tr, list(stand_config.speeds), stand_config.ipopt, log=log)
+    return next(iter(stand.gaits.values())), log.getvalue()

@@ -36,8 +36,9 @@ _TRIM_THRESHOLD_BYTES = (1 << 31) - 1  # the largest an int parameter holds
 
 @functools.cache
 def retain_freed_memory() -> bool:
-    """Tell glibc's malloc to serve and keep large blocks in the heap; once per process (a forked worker inherits
-    the setting). Returns False where there is no glibc (macOS, musl): nothing changes there but the speed."""
+    """Tell glibc's malloc to serve and keep large blocks in the heap; once per process (each worker process sets
+    its own, on its NLP build). Returns False where there is no glibc (macOS, musl): nothing changes there but the
+    speed."""
     name = ctypes.util.find_library("c")
     try:
         libc = ctypes.CDLL(name)

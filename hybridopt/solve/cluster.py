@@ -1,0 +1,141 @@
+"""The Dask distributed engine the solves run on: an embedded ``LocalCluster`` by default, an existing cluster by
+its scheduler's address, and what each worker process keeps (the problem it built).
+
+A worker builds a problem once, from its problem file (a :class:`ProblemSpec`: the parsed problem, picklable, and
+the IPOPT options), and keeps it for every task it is given (:func:`worker_problem`): CasADi expressions do not
+pickle, and a build costs far more than a solve, so only decision vectors, multipliers and gaits travel. On one
+machine a worker's build reuses the C code compiled on disk (:mod:`hybridopt.model.codegen`).
+
+A local cluster is one single-threaded worker process per usable core, BLAS on one thread (the library's gaits are
+then the same on any machine, see :mod:`hybridopt.solve.runtime`), its scheduler and HTTP endpoints on 127.0.0.1,
+no dashboard. Its workers die with the process that started them however it ends, SIGKILL included
+(:func:`hybridopt.interrupts.die_with_parent`), and ignore SIGINT: a Ctrl-C reaches the whole process group, and
+it is the parent's to act on (it unwinds and closes the cluster).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import os
+import pickle
+import signal
+import threading
+from collections import OrderedDict
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from distributed import Client, LocalCluster, WorkerPlugin
+
+from hybridopt.config import ProblemConfig, check_against_robot
+from hybridopt.interrupts import die_with_parent
+
+if TYPE_CHECKING:
+    from hybridopt.solve.continuation import ContinuationProblem
+
+# the environment of a local cluster's worker processes: every BLAS a solve may load on one thread
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+# built problems a worker keeps: a long-lived cluster given other problems does not grow without bound
+PROBLEMS_KEPT = 2
+# what Dask logs: its own warnings while a stopped solve closes its cluster say nothing the user needs
+DASK_LOG_LEVEL = logging.ERROR
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (a container's or taskset's limit, not the machine's count)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """What a worker needs to build a problem: sent with every task, built once per worker."""
+
+    config: ProblemConfig
+    ipopt: dict | None = None
+    key: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        digest = hashlib.sha256(pickle.dumps((self.config, self.ipopt))).hexdigest()[:16]
+        object.__setattr__(self, "key", digest)
+
+
+_PROBLEMS: OrderedDict[str, ContinuationProblem] = OrderedDict()
+_PROBLEMS_LOCK = threading.Lock()
+
+
+def worker_problem(spec: ProblemSpec) -> ContinuationProblem:
+    """This process's problem for ``spec``, built on first use (its NLP solver only when a solve needs it)."""
+    from hybridopt.model.robot import load_robot
+    from hybridopt.solve.continuation import ContinuationProblem
+    from hybridopt.transcription.multiple_shooting import GaitTranscription
+
+    with _PROBLEMS_LOCK:
+        problem = _PROBLEMS.get(spec.key)
+        if problem is None:
+            robot = load_robot(spec.config.robot_file)
+            check_against_robot(spec.config, robot)
+            problem = ContinuationProblem(GaitTranscription(robot, spec.config), spec.ipopt)
+            _PROBLEMS[spec.key] = problem
+            while len(_PROBLEMS) > PROBLEMS_KEPT:
+                _PROBLEMS.popitem(last=False)
+        _PROBLEMS.move_to_end(spec.key)
+        return problem
+
+
+def _quiet_dask() -> None:
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(DASK_LOG_LEVEL)
+
+
+class SolveWorkerPlugin(WorkerPlugin):
+    """Set up each worker of a local cluster this process started: it dies with this process, ignores SIGINT,
+    logs only errors."""
+
+    name = "hybridopt-solve-worker"
+
+    def __init__(self, parent_pid: int):
+        self.parent_pid = parent_pid
+
+    def setup(self, worker: Any) -> None:
+        _quiet_dask()
+        if os.getppid() == self.parent_pid:
+            die_with_parent(self.parent_pid)
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterator[Client]:
+    """A Dask client: of the cluster at ``scheduler`` (e.g. ``tcp://HOST:8786``), or of a ``LocalCluster`` started
+    here (``n_workers`` processes, default one per usable core) and closed on every way out of the block."""
+    _quiet_dask()
+    if scheduler is not None:
+        client = Client(scheduler, timeout="30s")  # its workers are the cluster's own: set up as it set them
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    cluster = None
+    client = None
+    try:
+        cluster = LocalCluster(
+            n_workers=n_workers or usable_cores(),
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",  # its HTTP server (health, metrics) on loopback, any free port
+            scheduler_kwargs={"dashboard": False},
+            env=WORKER_ENV,
+            silence_logs=DASK_LOG_LEVEL,
+        )
+        client = Client(cluster)
+        client.register_plugin(SolveWorkerPlugin(os.getpid()))
+        yield client
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
