@@ -405,6 +405,19 @@ def test_relaxed_start_of_a_constant_period_library_is_the_free_one(tmp_path: Pa
     assert total == pytest.approx(0.3, abs=1e-6)
 
 
+def _solve_in_process(problem: Path, out: Path, speeds: list[float], log) -> None:
+    """The continuation in this process and its library written: a solver method monkeypatched here does not reach
+    the worker processes of the cluster that ``solve_problem`` starts."""
+    from hybridopt.config import library_header
+    from hybridopt.gaitlib import write_library
+    from hybridopt.solve.graph import solve_library
+    from hybridopt.solve.library import build
+
+    robot, config, tr = build(problem)
+    report = solve_library(tr, speeds, config.ipopt, log=log)
+    write_library(out, library_header(robot, config), report.gaits)
+
+
 def test_a_failed_warm_start_is_bridged_through_halfway_speeds(tmp_path: Path, monkeypatch):
     """A continuation step that is too long is retried through the speed halfway, each half halved again if it
     fails too (``BRIDGE_DEPTH`` = 2), and the gait lands from the nearest solution. Here any warm start over more
@@ -436,7 +449,7 @@ def test_a_failed_warm_start_is_bridged_through_halfway_speeds(tmp_path: Path, m
     monkeypatch.setattr(NLPSolver, "solve", solve)
     log = io.StringIO()
     out = tmp_path / "run_bridge.h5"
-    solve_problem(problem, out, speeds=[1.4, 1.7], log=log)
+    _solve_in_process(problem, out, [1.4, 1.7], log)
     text = log.getvalue()
     for middle in ("1.4750", "1.5500", "1.6250"):
         assert f"bridge through {middle} m/s: converged" in text, text
@@ -475,7 +488,7 @@ def test_every_solve_from_a_neighbour_is_capped(tmp_path: Path, monkeypatch):
 
     monkeypatch.setattr(NLPSolver, "solve", solve)
     out = tmp_path / "run_capped.h5"
-    solve_problem(problem, out, speeds=[1.4, 1.5], log=io.StringIO())
+    _solve_in_process(problem, out, [1.4, 1.5], io.StringIO())
     # the warm start, its two bridges' first halves and the retry from the neighbour's point
     assert len(from_solution) == 4, from_solution
     assert set(from_solution) == {continuation.WARM_MAX_ITER}
