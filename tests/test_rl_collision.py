@@ -77,8 +77,11 @@ def test_capsules_stay_off_the_floor_like_the_meshes_on_every_gait(tasks):
     knees = [full.model.body(f"{side}_knee_link").id for side in ("left", "right")]
     knee = np.isin(full.model.geom_bodyid[_link_geoms(full.model, full)], knees)
     assert knee.sum() == 2
-    # the capsules have the meshes' size: the same clearance to 2 cm, except where the knee mesh reaches down the shin
-    np.testing.assert_allclose(capsules[~knee], meshes[~knee], atol=0.02)
+    # the capsules have the meshes' size: the same clearance to 2 cm wherever a link comes near the floor (within
+    # 15 cm), except where the knee mesh reaches down the shin; higher up a capsule's ends may differ from the mesh
+    near = meshes < 0.15
+    assert near.sum() >= 4  # the ankle and shin links of both legs
+    np.testing.assert_allclose(capsules[near & ~knee], meshes[near & ~knee], atol=0.02)
     assert (capsules[knee] - meshes[knee] < 0.06).all()
 
 

@@ -88,6 +88,10 @@ def _rabbit_problem(tmp_path: Path, scaling: str) -> Path:
     data = yaml.safe_load(RUN.read_text())
     data["robot"] = str(RUN.parent / data["robot"])
     data["variable_scaling"] = scaling
+    # without the touchdown bounds: with them the problem has several local optima near the library's start, and
+    # the two scalings' paths end in different ones (objectives 1650.8 and 1705.6 at 1.4 m/s); this test is about
+    # the scaling, which must not change a problem whose optimum the paths share
+    data.pop("touchdown", None)
     problem = tmp_path / f"run_{scaling}.yaml"
     problem.write_text(yaml.safe_dump(data))
     return problem
