@@ -33,9 +33,10 @@ from rl_consumer.train import latest_checkpoint
 
 
 def ship(run_dir: str | Path, out_dir: str | Path, note: str = "") -> Path:
-    """Copy, export and describe the run's latest checkpoint into ``out_dir``; returns the checkpoint written."""
-    run_dir, out = Path(run_dir), Path(out_dir)
-    checkpoint = latest_checkpoint(run_dir)
+    """Copy, export and describe the run's latest checkpoint (or the checkpoint ``run_dir`` names) into
+    ``out_dir``; returns the checkpoint written."""
+    checkpoint = latest_checkpoint(run_dir)  # or the checkpoint file given
+    run_dir, out = checkpoint.parent, Path(out_dir)
     cfg = load_run_config(run_dir)
     state = load_checkpoint(checkpoint)
     out.mkdir(parents=True, exist_ok=True)
@@ -100,7 +101,7 @@ the run it came from with `python rl_consumer/train.py --resume RUN_DIR --iterat
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("run_dir", help="a train.py run directory (its latest checkpoint is shipped)")
+    p.add_argument("run_dir", help="a train.py run directory (its latest checkpoint is shipped) or a checkpoint in one")
     p.add_argument("out_dir", help="the policy folder, e.g. policies/g1_run")
     p.add_argument("--note", default="", help="a paragraph appended to training.md")
     a = p.parse_args(argv)
