@@ -3,8 +3,9 @@
 ``record`` runs a policy in an env of parallel episodes and keeps the state after every physics step (the
 backend's policy step is split into its ``decimation`` single steps, which MuJoCo computes bit for bit as one
 call). ``episode_metrics`` then derives, from the recording alone and the MuJoCo model, what a skeptic would check:
-how long each episode stayed up, its forward speed, how often both feet were at least 1 cm off the ground, and
-whether the base moved ballistically then (the COM's acceleration equal to gravity).
+how long each episode stayed up, its forward speed, how often both feet were at least 1 cm off the ground,
+whether the base moved ballistically then (the COM's acceleration equal to gravity, to what MuJoCo's implicitfast
+integrator gives in free fall), and how far its heading drifted.
 
 The file (``save``) is a numpy ``.npz``: ``dt`` (the physics step), ``joint_names`` [29] str (qpos order),
 ``qpos`` [episodes, samples, 36] (world position, quaternion w x y z, joints), ``qvel`` [episodes, samples, 35]
@@ -112,6 +113,7 @@ class EpisodeMetrics:
     flight_share: float  # share of alive samples with both feet >= FLIGHT_CLEARANCE above the ground
     ballistic_error: float  # m/s², RMS of |a_com - g| over flight samples (0 for a free fall); nan without flight
     mean_V: float
+    yaw_drift: float  # rad, heading at the end minus at the start (unwrapped): the command asks for none
 
 
 def episode_metrics(rollout: Rollout, model: mujoco.MjModel, foot_bodies: tuple[int, int]) -> list[EpisodeMetrics]:
@@ -134,7 +136,7 @@ def episode_metrics(rollout: Rollout, model: mujoco.MjModel, foot_bodies: tuple[
         flight = np.all(heights >= FLIGHT_CLEARANCE, axis=1)
         q = rollout.qpos[e, : last + 1]
         w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        yaw = np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
         v = rollout.qvel[e, : last + 1]
         vx = np.cos(yaw) * v[:, 0] + np.sin(yaw) * v[:, 1]
         dt = rollout.dt
@@ -149,6 +151,7 @@ def episode_metrics(rollout: Rollout, model: mujoco.MjModel, foot_bodies: tuple[
                 flight_share=float(flight.mean()),
                 ballistic_error=float(np.sqrt(np.mean(error**2))) if error.size else float("nan"),
                 mean_V=float(rollout.mean_V[e]),
+                yaw_drift=float(yaw[-1] - yaw[0]),
             )
         )
     return out
@@ -157,10 +160,11 @@ def episode_metrics(rollout: Rollout, model: mujoco.MjModel, foot_bodies: tuple[
 def format_episodes(metrics: list[EpisodeMetrics], seconds: float) -> str:
     """One row per episode, then one summary line per commanded speed."""
     head = f"{'ep':>3} {'v_cmd':>6} {'v_x':>6} {'|Δv_x|':>6} {'t_up [s]':>8} {'flight':>6} {'ballist':>8} {'mean V':>7}"
+    head += f" {'Δyaw':>6}"
     lines = [head]
     for i, m in enumerate(metrics):
         lines.append(f"{i:3d} {m.command_vx:6.2f} {m.vx:6.2f} {abs(m.vx - m.command_vx):6.3f} {m.survival_s:8.2f} "
-                     f"{m.flight_share:6.3f} {m.ballistic_error:8.3f} {m.mean_V:7.2f}")  # fmt: skip
+                     f"{m.flight_share:6.3f} {m.ballistic_error:8.3f} {m.mean_V:7.2f} {m.yaw_drift:6.2f}")  # fmt: skip
     for v in sorted({m.command_vx for m in metrics}):
         rows = [m for m in metrics if m.command_vx == v]
         full = sum(m.survival_s >= seconds - 1e-6 for m in rows)

@@ -82,7 +82,8 @@ def _training_md(cfg, checkpoint: Path, iteration: int, steps: int, hours: float
                 f"{ppo.num_learning_epochs} epochs × {ppo.num_mini_batches} mini-batches, "
                 f"lr {ppo.learning_rate} ({ppo.schedule})"),
         ("rewards", f"CLF decay {'on' if env.rewards.clf_decay else 'off'}, η_max {env.rewards.clf.eta_max}, "
-                    f"η̇_max {env.rewards.clf.eta_dot_max}"),
+                    f"η̇_max {env.rewards.clf.eta_dot_max}, forward-speed reward weight "
+                    f"{env.rewards.weights.velocity_tracking} (0 in the paper)"),
         ("ONNX", f"`policy.onnx`, max abs(ONNX − torch) = {onnx_error:.1e} on the first observations"),
     ]  # fmt: skip
     table = "\n".join(f"| {key} | {value} |" for key, value in rows)

@@ -95,3 +95,4 @@ def test_metrics_read_survival_speed_and_flight_from_the_recording(library):
     assert m.vx == pytest.approx(2.0) and m.command_vx == pytest.approx(2.2)
     assert m.flight_share == pytest.approx(1.0)
     assert m.ballistic_error < 1e-6  # the COM of a rigid pose on a parabola falls with g
+    assert m.yaw_drift == pytest.approx(0.0, abs=1e-12)
