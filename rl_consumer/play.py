@@ -22,7 +22,6 @@ if "DISPLAY" not in os.environ and ctypes.util.find_library("OSMesa"):
 
 import argparse
 import copy
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,7 +31,7 @@ from rsl_rl.runners import OnPolicyRunner
 from hybridopt.gaitlib import GaitLibraryError
 from rl_consumer.arguments import check_library, check_play_arguments, check_speeds, fail
 from rl_consumer.checkpoint import CheckpointError, apply_checkpoint, load_checkpoint
-from rl_consumer.config import TrainConfig, from_dict
+from rl_consumer.config import TrainConfig, load_run_config
 from rl_consumer.env import G1RunEnv
 from rl_consumer.evaluate import SpeedResult, eval_config, evaluate, format_results
 from rl_consumer.export import export_onnx, onnx_torch_difference
@@ -51,14 +50,8 @@ class PlayReport:
 
 
 def load_train_config(checkpoint: Path) -> TrainConfig:
-    config = checkpoint.parent / "config.json"
-    if not config.is_file():
-        raise FileNotFoundError(f"{config} missing: play.py needs the config.json train.py writes beside checkpoints")
-    data = json.loads(config.read_text())
-    sim = data.setdefault("env", {}).setdefault("sim", {})
-    if "body_collision" not in sim:  # saved before links collided as capsules: evaluate on what it trained on
-        sim["body_collision"] = "meshes"
-    return from_dict(TrainConfig, data)
+    """The TrainConfig a checkpoint was trained with: the config.json beside it (:func:`load_run_config`)."""
+    return load_run_config(checkpoint.parent)
 
 
 def load_policy(env: G1RunEnv, cfg: TrainConfig, checkpoint: Path | dict) -> torch.nn.Module:
