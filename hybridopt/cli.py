@@ -39,6 +39,26 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from hybridopt.solve.grid import check_axes, parse_axis, parse_seed
+    from hybridopt.solve.sweep import solve_sweep
+
+    axes = [parse_axis(text) for text in args.grid]
+    check_axes(axes)
+    seeds = [parse_seed(text, axes) for text in args.seed or []]
+    result = solve_sweep(
+        args.config,
+        axes,
+        args.output,
+        seeds=seeds,
+        chains=args.chains,
+        allow_partial=args.allow_partial,
+        scheduler=args.scheduler,
+        n_workers=args.workers,
+    )
+    return 1 if result.failed() else 0
+
+
 def _cmd_diagnose(args: argparse.Namespace) -> int:
     from hybridopt.gaitlib import GaitLibrary
     from hybridopt.solve.degeneracy import dependent_constraints
@@ -225,6 +245,47 @@ def build_parser() -> argparse.ArgumentParser:
         help="worker processes of the local cluster (default: one per usable core); ignored with --scheduler",
     )
     solve.set_defaults(func=_cmd_solve)
+
+    sweep = sub.add_parser(
+        "sweep",
+        help="solve a grid of gaits over speed and other problem-file keys, on Dask, into a folder of libraries",
+        description="Solve CONFIG.yaml at every point of a grid: the speed and any other key of the problem file "
+        "(a dotted path, list items by index: period, domains.0.duration.1, ...). Each point warm-starts from a "
+        "neighbour one grid step nearer its seed; seeds start cold. Writes OUTPUT/ with one library per value of "
+        "the non-speed axes and sweep.json (every point's status, objective, step length, ...), whole or not at "
+        "all: a failed gait (named with its reason) writes nothing (exit code 2) unless --allow-partial (exit code "
+        "1 when a gait failed).",
+    )
+    sweep.add_argument("config", help="problem file, e.g. robots/rabbit/walk.yaml")
+    sweep.add_argument(
+        "--grid",
+        action="append",
+        required=True,
+        metavar="KEY=START:STOP:STEP",
+        help="an axis of the grid (both ends included), or KEY=V1,V2,...; one must be speed; the first is the spine "
+        "the seeds lie on",
+    )
+    sweep.add_argument("-o", "--output", required=True, help="output folder (absent, or an earlier sweep's)")
+    sweep.add_argument(
+        "--seed",
+        action="append",
+        metavar="KEY=VALUE,...",
+        help="a seed: the grid point nearest these values (other axes: their first value); repeatable",
+    )
+    sweep.add_argument(
+        "--chains",
+        type=_positive_int,
+        default=1,
+        help="without --seed: this many seeds spread along the first axis, each walked outward (default 1)",
+    )
+    sweep.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="write the solved gaits even if some failed; the failures are listed in each library and sweep.json",
+    )
+    sweep.add_argument("--scheduler", metavar="ADDRESS", help="solve on this Dask scheduler's cluster (see solve)")
+    sweep.add_argument("--workers", type=_positive_int, help="worker processes of the local cluster (see solve)")
+    sweep.set_defaults(func=_cmd_sweep)
 
     diagnose = sub.add_parser(
         "diagnose",

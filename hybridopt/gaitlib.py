@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import json
 import math
 import os
 import re
@@ -144,6 +145,18 @@ class LibraryHeader:
     output_kinds: list[str]
     created: str = field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
     q_convention: str = Q_CONVENTION
+    # gait name -> why it is missing: only a library written with some gaits failed (``sweep --allow-partial``)
+    failed_gaits: dict[str, str] = field(default_factory=dict)
+
+
+def _failed_gaits(attr: Any) -> dict[str, str]:
+    """The ``failed_gaits`` attribute (JSON text: a mapping of gait name to reason), absent in a complete library."""
+    if attr is None:
+        return {}
+    value = json.loads(_str(attr))
+    if not isinstance(value, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
+        raise ValueError("attr failed_gaits: expected a JSON mapping of gait names to reasons")
+    return value
 
 
 # ----------------------------------------------------------------------------- validation
@@ -405,6 +418,8 @@ def _write_atomically(path: Path, header: LibraryHeader, gaits: dict[str, GaitDa
             f.attrs["schema_version"] = SCHEMA_VERSION
             for key in _HEADER_ATTRS:
                 f.attrs.create(key, str(getattr(header, key)), dtype=_STR)
+            if header.failed_gaits:
+                f.attrs.create("failed_gaits", json.dumps(header.failed_gaits), dtype=_STR)
             _strings(f, "joint_names", header.joint_names)
             f.create_dataset("actuated_v_index", data=np.asarray(header.actuated_v_index))
             _strings(f.create_group("outputs"), "names", header.output_names)
@@ -558,6 +573,7 @@ class GaitLibrary:
                 actuated_v_index=f["actuated_v_index"][()],
                 output_names=[_str(x) for x in f["outputs/names"].asstr()[()]],
                 output_kinds=[_str(x) for x in f["outputs/kinds"].asstr()[()]],
+                failed_gaits=_failed_gaits(a.get("failed_gaits")),
             )
             gaits = {name: _read_gait(g) for name, g in f["gaits"].items()}
             standing = _read_gait(f["standing"]) if "standing" in f else None

@@ -27,9 +27,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import dask
 from distributed import Client, LocalCluster, WorkerPlugin
 
 from hybridopt.config import ProblemConfig, check_against_robot
+from hybridopt.errors import HybridoptError
 from hybridopt.interrupts import die_with_parent
 
 if TYPE_CHECKING:
@@ -39,6 +41,10 @@ if TYPE_CHECKING:
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 # built problems a worker keeps: a long-lived cluster given other problems does not grow without bound
 PROBLEMS_KEPT = 2
+# how often a task may lose its worker before it is marked failed: once is a crash or a lost machine, retried on
+# another worker; twice is the task's own doing (a solve that kills its process), and retrying it again costs a
+# worker each time
+ALLOWED_FAILURES = 1
 # what Dask logs: its own warnings while a stopped solve closes its cluster say nothing the user needs
 DASK_LOG_LEVEL = logging.ERROR
 
@@ -84,6 +90,19 @@ def worker_problem(spec: ProblemSpec) -> ContinuationProblem:
         return problem
 
 
+class TaskFailedError(HybridoptError, RuntimeError):
+    """A solve task that raised or lost its worker more often than the engine retries, named by its gait."""
+
+
+def task_failure(exc: BaseException) -> str:
+    """Why a task failed, in a line: a worker that died under it every time it was tried, or what it raised."""
+    from distributed import KilledWorker
+
+    if isinstance(exc, KilledWorker):
+        return f"its worker died each of the {ALLOWED_FAILURES + 1} times it was tried (KilledWorker)"
+    return f"{type(exc).__name__}: {exc}"
+
+
 def _quiet_dask() -> None:
     for name in ("distributed", "tornado", "asyncio"):
         logging.getLogger(name).setLevel(DASK_LOG_LEVEL)
@@ -121,16 +140,8 @@ def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterat
     cluster = None
     client = None
     try:
-        cluster = LocalCluster(
-            n_workers=n_workers or usable_cores(),
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",  # its HTTP server (health, metrics) on loopback, any free port
-            scheduler_kwargs={"dashboard": False},
-            env=WORKER_ENV,
-            silence_logs=DASK_LOG_LEVEL,
-        )
+        with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+            cluster = _local_cluster(n_workers)
         client = Client(cluster)
         client.register_plugin(SolveWorkerPlugin(os.getpid()))
         yield client
@@ -139,3 +150,16 @@ def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterat
             client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _local_cluster(n_workers: int | None) -> LocalCluster:
+    return LocalCluster(
+        n_workers=n_workers or usable_cores(),
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",  # its HTTP server (health, metrics) on loopback, any free port
+        scheduler_kwargs={"dashboard": False},
+        env=WORKER_ENV,
+        silence_logs=DASK_LOG_LEVEL,
+    )

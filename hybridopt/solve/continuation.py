@@ -217,7 +217,8 @@ class ContinuationProblem:
     def warm(self, index: int, speed: float, previous: GaitStep) -> GaitStep:
         """The gait at ``speed`` from the solution of ``previous``, its neighbour in the continuation graph."""
         stepper = self.stepper
-        stepper.period = previous.period
+        # a problem that fixes its period keeps its own (a sweep's neighbour may be of another period)
+        stepper.period = self.initial_period if self.initial_period is not None else previous.period
         return stepper.step(index, speed, previous)
 
 

@@ -224,7 +224,7 @@ def solve_on_cluster(
     leaving the call any other way (an interrupt) cancels every task."""
     from distributed import as_completed
 
-    from hybridopt.solve.cluster import ProblemSpec
+    from hybridopt.solve.cluster import ProblemSpec, TaskFailedError, task_failure
 
     log = sys.stdout if log == "stdout" else log
     began = time.perf_counter()
@@ -282,7 +282,11 @@ def solve_on_cluster(
         index_of = {future.key: index for index, future in by_index.items()}
         chains_began = time.perf_counter()
         for future in as_completed(list(by_index.values())):
-            step = None if future.cancelled() else future.result()
+            try:
+                step = None if future.cancelled() else future.result()
+            except Exception as exc:
+                speed = speeds[index_of[future.key]]
+                raise TaskFailedError(f"gait at speed {speed} m/s: {task_failure(exc)}") from exc
             if step is None:  # cancelled, or its parent failed: the table holds that failure
                 continue
             table.add(step)
