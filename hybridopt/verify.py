@@ -19,6 +19,7 @@ from hybridopt.gaitlib import Gait, GaitLibrary
 from hybridopt.hybrid import plastic_impact_velocity
 from hybridopt.landing import landings, peak_normal_force_bw
 from hybridopt.measured_outputs import measure_outputs, reference_points
+from hybridopt.model.collision import SelfCollision
 from hybridopt.model.robot import Robot, load_robot
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -38,6 +39,8 @@ class Tolerances:
     flight_clearance: float = 0.0  # m: both feet strictly above the ground at the flight's interior nodes
     ballistic_velocity: float = 0.05  # m/s: COM velocity change in flight vs g·T
     angular_momentum: float = 0.2  # N m s: centroidal angular momentum drift in flight
+    # m: links may penetrate each other by at most this (robot.yaml's collision.tolerance replaces it)
+    self_collision: float | None = None
 
 
 @dataclass
@@ -46,6 +49,7 @@ class GaitCheck:
     speed: float
     metrics: dict[str, float] = field(default_factory=dict)
     failures: list[str] = field(default_factory=list)
+    labels: dict[str, str] = field(default_factory=dict)  # text columns, e.g. the closest pair of links
 
     @property
     def ok(self) -> bool:
@@ -97,7 +101,12 @@ def _jacobian(robot: Robot, q: np.ndarray, name: str) -> np.ndarray:
 
 
 def check_gait(
-    robot: Robot, problem: ProblemConfig, gait: Gait, tol: Tolerances = Tolerances(), mujoco_model=None
+    robot: Robot,
+    problem: ProblemConfig,
+    gait: Gait,
+    tol: Tolerances = Tolerances(),
+    mujoco_model=None,
+    collision: SelfCollision | None = None,
 ) -> GaitCheck:
     model, data = robot.model, robot.data
     g = gait.data
@@ -190,7 +199,25 @@ def check_gait(
     _check_landing(robot, problem, g, check)
     _check_outputs(robot, problem, g, check, tol, held)
     _check_flight(robot, problem, g, check, tol, held)
+    if collision is not None:
+        _check_self_collision(robot, collision, g, check, tol)
     return check
+
+
+def _check_self_collision(robot: Robot, collision: SelfCollision, g, check: GaitCheck, tol: Tolerances) -> None:
+    """The least distance between any two checked links over the gait's nodes (:mod:`hybridopt.model.collision`,
+    the URDF's collision meshes), and the pair; links penetrating deeper than the tolerance fail the gait."""
+    worst = collision.trajectory_clearance(g.q)
+    if not np.isfinite(worst.distance):
+        return
+    check.metrics["self_clearance"] = worst.distance
+    check.labels["closest_pair"] = worst.pair
+    tolerance = robot.spec.collision.tolerance if tol.self_collision is None else tol.self_collision
+    if worst.distance < -tolerance:
+        check.failures.append(
+            f"{worst.links[0]} and {worst.links[1]} penetrate by {-worst.distance * 1e3:.1f} mm at node {worst.node} "
+            f"> {tolerance * 1e3:g} mm"
+        )
 
 
 def _wrench_margin(robot: Robot, name: str, R: np.ndarray, wrench: np.ndarray) -> float:
@@ -367,14 +394,16 @@ def verify_library(path: str | Path, robot_file: str | Path | None = None) -> tu
 
         mj = build_mujoco_model(robot)
         mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    collision = SelfCollision(robot)
+    collision = collision if collision.link_pairs else None  # a URDF without collision geometry has no pairs
     gaits = [library.gait(name) for name in library.names]
-    checks = [check_gait(robot, problem, gait, mujoco_model=mj) for gait in gaits]
+    checks = [check_gait(robot, problem, gait, mujoco_model=mj, collision=collision) for gait in gaits]
     check_library_period(problem, [gait.data for gait in gaits], checks)
     if library.standing is not None:
         if problem.standing_file is None:
             raise ValueError(f"{path}: has a standing pose but its problem names no standing problem file")
         standing = load_problem(problem.standing_file)
-        check = check_gait(robot, standing, library.standing, mujoco_model=mj)
+        check = check_gait(robot, standing, library.standing, mujoco_model=mj, collision=collision)
         check.name = "standing"
         checks.append(check)
     return checks, library
@@ -416,14 +445,23 @@ COLUMNS = [
     ("touchdown_speed", "land v", "{:6.2f}"),
     ("impact_com_dv", "COM Δv", "{:6.2f}"),
     ("peak_force_bw", "peak BW", "{:7.2f}"),
+    ("self_clearance", "self clear", "{:10.4f}"),
 ]
+# text beside the numbers: (label key, title); each as wide as its longest entry
+TEXT_COLUMNS = [("closest_pair", "closest links")]
 
 
 def format_checks(checks: list[GaitCheck]) -> str:
     present = [c for c in COLUMNS if any(c[0] in ch.metrics for ch in checks)]
+    texts = [
+        (key, title, max(len(title), *(len(ch.labels.get(key, "-")) for ch in checks)))
+        for key, title in TEXT_COLUMNS
+        if any(key in ch.labels for ch in checks)
+    ]
     header = (
         f"{'gait':<10} {'speed':>6} "
         + " ".join(f"{title:>{len(fmt.format(0.0))}}" for _, title, fmt in present)
+        + "".join(f" {title:<{width}}" for _, title, width in texts)
         + "  result"
     )
     lines = [header]
@@ -432,9 +470,11 @@ def format_checks(checks: list[GaitCheck]) -> str:
         for key, _, fmt in present:
             width = len(fmt.format(0.0))
             cells.append(fmt.format(ch.metrics[key]) if key in ch.metrics else f"{'-':>{width}}")
+        text = "".join(f" {ch.labels.get(key, '-'):<{width}}" for key, _, width in texts)
         lines.append(
             f"{ch.name:<10} {ch.speed:6.3f} "
             + " ".join(cells)
+            + text
             + ("  ok" if ch.ok else "  FAIL: " + "; ".join(ch.failures))
         )
     return "\n".join(lines)

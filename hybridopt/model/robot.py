@@ -211,10 +211,11 @@ class Robot:
 
     @cached_property
     def model_sha256(self) -> str:
-        """Hash of everything that defines the dynamics: keys caches of compiled code and gait libraries."""
+        """Hash of everything that defines the dynamics: keys caches of compiled code and gait libraries (the
+        robot file's ``collision`` section is not part of it)."""
         digest = hashlib.sha256()
         digest.update(self.spec.urdf.read_bytes())
-        digest.update(self.spec.text.encode())
+        digest.update(self.spec.dynamics_text.encode())
         return digest.hexdigest()
 
     def summary(self) -> str:

@@ -44,6 +44,15 @@ class SymmetrySpec:
 
 
 @dataclass(frozen=True)
+class CollisionSpec:
+    """Self-collision settings (``collision:`` in robot.yaml): link pairs that may touch (their meshes overlap by
+    construction, e.g. a link and the housing it turns in) and the penetration depth beyond which a gait fails."""
+
+    allowed_pairs: tuple[tuple[str, str], ...] = ()
+    tolerance: float = 0.005  # m
+
+
+@dataclass(frozen=True)
 class RobotSpec:
     file: Path
     name: str
@@ -61,6 +70,46 @@ class RobotSpec:
     pd_natural_frequency_hz: float = 10.0
     pd_damping_ratio: float = 2.0
     text: str = ""
+    collision: CollisionSpec = field(default_factory=CollisionSpec)
+    dynamics_text: str = ""  # ``text`` without the collision section: what the model hash covers
+
+
+def _collision(root: Section) -> CollisionSpec:
+    if "collision" not in root:
+        return CollisionSpec()
+    sec = root.section("collision")
+    sec.reject_unknown({"allowed_pairs", "tolerance"})
+    pairs = sec.get("allowed_pairs", list, [])
+    out: list[tuple[str, str]] = []
+    for i, pair in enumerate(pairs):
+        if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(n, str) and n for n in pair)):
+            raise sec.error(f"allowed_pairs[{i}]", f"expected two link names [a, b], got {pair!r}")
+        if pair[0] == pair[1]:
+            raise sec.error(f"allowed_pairs[{i}]", f"a link is not a pair with itself: {pair!r}")
+        out.append((pair[0], pair[1]))
+    tolerance = sec.get("tolerance", float, 0.005)
+    if tolerance < 0:
+        raise sec.error("tolerance", f"a penetration depth in metres: expected >= 0, got {tolerance}")
+    return CollisionSpec(tuple(out), tolerance)
+
+
+def without_collision_section(text: str) -> str:
+    """The robot file's text without its top-level ``collision:`` block and the comment lines and blank lines right
+    above it. Which link pairs may touch says nothing about the dynamics, so editing it must not change the model
+    hash that gait libraries and compiled code are keyed by (a file without the block is returned as it is)."""
+    lines = text.splitlines(keepends=True)
+    start = next((i for i, line in enumerate(lines) if line.startswith("collision:")), None)
+    if start is None:
+        return text
+    end = start + 1
+    while end < len(lines) and (lines[end].startswith((" ", "\t")) or not lines[end].strip()):
+        end += 1
+    first = start
+    while first > 0 and lines[first - 1].startswith("#"):
+        first -= 1
+    while first > 0 and not lines[first - 1].strip():
+        first -= 1
+    return "".join(lines[:first] + lines[end:])
 
 
 def _package_share(package: str, section: Section) -> Path:
@@ -161,6 +210,7 @@ def load_robot_spec(path: str | Path) -> RobotSpec:
             "symmetry",
             "actuators",
             "limits",
+            "collision",
         }
     )
     urdf, package_dirs = _resolve_urdf(root, path.parent)
@@ -214,4 +264,6 @@ def load_robot_spec(path: str | Path) -> RobotSpec:
         pd_natural_frequency_hz=actuators.get("pd_natural_frequency_hz", float, 10.0),
         pd_damping_ratio=actuators.get("pd_damping_ratio", float, 2.0),
         text=path.read_text(),
+        collision=_collision(root),
+        dynamics_text=without_collision_section(path.read_text()),
     )
