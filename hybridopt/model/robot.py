@@ -19,6 +19,7 @@ from hybridopt.errors import ConfigError
 from hybridopt.model.robot_config import ContactSpec, RobotSpec, load_robot_spec
 from hybridopt.model.symbolic import SymbolicDynamics
 from hybridopt.model.symmetry import MirrorMap, build_mirror_map, mirrored_name
+from hybridopt.model.urdf_check import check_urdf
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,7 @@ class Robot:
     def __init__(self, spec: RobotSpec):
         self.spec = spec
         self.name = spec.name
+        check_urdf(spec.urdf, spec.package_dirs, spec.root_joints)
         if spec.root == "free_flyer":
             model = pin.buildModelFromUrdf(str(spec.urdf), pin.JointModelFreeFlyer())
         else:
