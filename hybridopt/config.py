@@ -84,6 +84,21 @@ class TouchdownSpec:
 
 
 @dataclass(frozen=True)
+class SelfCollisionSpec:
+    """Clearance constraints between named link pairs (``self_collision`` in a problem file): each link is covered
+    by ``spheres`` spheres fitted to its collision mesh (:mod:`hybridopt.model.sphere_fit`), and at every node
+    every sphere of one link stays ``margin`` metres from every sphere of the other."""
+
+    pairs: tuple[tuple[str, str], ...] = ()
+    margin: float = 0.0  # m
+    spheres: int = 3  # per link
+
+    @property
+    def active(self) -> bool:
+        return bool(self.pairs)
+
+
+@dataclass(frozen=True)
 class ProblemConfig:
     file: Path
     name: str
@@ -102,6 +117,7 @@ class ProblemConfig:
     joint_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)  # tighter than the robot's limits
     lateral_spacing: LateralSpacingSpec | None = None
     touchdown: TouchdownSpec = field(default_factory=TouchdownSpec)
+    self_collision: SelfCollisionSpec = field(default_factory=SelfCollisionSpec)
     output_path: Path | None = None
     integrator: str = "trapezoidal"
     warm_start: str = "primal"  # or "multipliers": continuation passes the neighbour's multipliers, IPOPT warm
@@ -275,6 +291,30 @@ def _touchdown(root: Section, system: HybridSystem) -> TouchdownSpec:
     return spec
 
 
+def _self_collision(root: Section) -> SelfCollisionSpec:
+    if "self_collision" not in root:
+        return SelfCollisionSpec()
+    sec = root.section("self_collision")
+    sec.reject_unknown({"pairs", "margin", "spheres"})
+    pairs = sec.get("pairs", list)
+    if not pairs:
+        raise sec.error("pairs", "expected at least one pair of link names")
+    out: list[tuple[str, str]] = []
+    for i, pair in enumerate(pairs):
+        if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(n, str) and n for n in pair)):
+            raise sec.error(f"pairs[{i}]", f"expected two link names [a, b], got {pair!r}")
+        if pair[0] == pair[1]:
+            raise sec.error(f"pairs[{i}]", f"a link cannot collide with itself: {pair!r}")
+        out.append((pair[0], pair[1]))
+    margin = sec.get("margin", float, 0.0)
+    if margin < 0:
+        raise sec.error("margin", f"a distance between links: expected >= 0 m, got {margin}")
+    spheres = sec.get("spheres", int, 3)
+    if not 1 <= spheres <= 8:
+        raise sec.error("spheres", f"spheres per link: expected an integer in [1, 8], got {spheres}")
+    return SelfCollisionSpec(tuple(out), margin, spheres)
+
+
 def _standing_file(root: Section, path: Path) -> Path | None:
     value = root.get("standing", str, None)
     if value is None:
@@ -315,6 +355,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
             "joint_bounds",
             "lateral_spacing",
             "touchdown",
+            "self_collision",
             "standing",
             "integrator",
             "cold_start",
@@ -425,6 +466,7 @@ def load_problem(path: str | Path, text: str | None = None) -> ProblemConfig:
         joint_bounds=joint_bounds,
         lateral_spacing=spacing,
         touchdown=_touchdown(root, system),
+        self_collision=_self_collision(root),
         output_path=(path.parent / output).resolve() if output else None,
         standing_file=_standing_file(root, path),
         integrator=_choice(root, "integrator", INTEGRATORS),
@@ -455,6 +497,10 @@ def check_against_robot(config: ProblemConfig, robot) -> None:
         raise ConfigError(config.file, "lateral_spacing.contact", f"unknown contact {config.lateral_spacing.contact!r}")
     if config.clearance is not None and config.clearance.contact not in contact_names:
         raise ConfigError(config.file, "clearance.contact", f"unknown contact {config.clearance.contact!r}")
+    for i, pair in enumerate(config.self_collision.pairs):
+        for link in pair:
+            if not robot.model.existBodyName(link):
+                raise ConfigError(config.file, f"self_collision.pairs[{i}]", f"unknown link {link!r}")
     for joint in config.guess_pose:
         if not robot.model.existJointName(joint):
             raise ConfigError(config.file, f"guess.pose.{joint}", "unknown joint")

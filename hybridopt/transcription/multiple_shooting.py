@@ -13,6 +13,8 @@ Per domain and node: q, v, a, τ and the wrench λ of every held contact. Constr
   only (rates elsewhere would over-constrain the collocated joints);
 - ``touchdown_speed[c]``, ``touchdown_vertical_speed[c]``, ``touchdown_spin[c]`` (with a ``touchdown`` section):
   how the landing contact arrives at its guard node, every point of it (see :meth:`_touchdown_velocity`);
+- ``self_collision[a/b]`` (with a ``self_collision`` section): the spheres covering links a and b keep a margin
+  apart at every node (see :meth:`_self_collision`);
 - ``guard[...]``, ``continuity``, ``impact``, ``impact_velocity``, ``periodicity``: the transitions, with the
   plastic impact M(v⁺ − v⁻) = J_cᵀΛ, J_c v⁺ = 0 through an impulse variable Λ, and x₀ = Mirror(Δ(x_N)) − L·eₓ;
 - ``speed``: step length L = speed · Σ T_d, with the speed an NLP parameter so one build serves a library;
@@ -30,6 +32,7 @@ import numpy as np
 
 from hybridopt.bezier import bernstein_basis, bernstein_derivative_basis
 from hybridopt.config import ProblemConfig
+from hybridopt.errors import ConfigError
 from hybridopt.hybrid import Domain, GuardKind, ResetKind
 from hybridopt.model.robot import Robot
 from hybridopt.model.symbolic import Reference
@@ -314,6 +317,57 @@ class GaitTranscription:
             lo, hi = self.system.duration_range
             nlp.constrain("period", "half_gait", total, lb=lo, ub=hi)
         self._clearance()
+        self._self_collision()
+
+    def _self_collision(self) -> None:
+        """``|c_i − c_j|² ≥ (r_i + r_j + margin)²`` for every sphere i of link a and j of link b of each pair in
+        the problem's ``self_collision`` section, at every node: squared distances are smooth everywhere (no
+        square root where two centres meet), and the spheres cover the links' meshes, so the meshes keep at least
+        the margin apart. A node whose configuration another node's rows already bound is skipped: a domain's
+        first node after the one before it (q is continuous through every reset), and the half-gait's last node
+        when the pairs are their own mirror image (periodicity maps it onto node 0)."""
+        spec = self.config.self_collision
+        if not spec.active:
+            return
+        from hybridopt.model.collision import build_geometry_model
+        from hybridopt.model.sphere_fit import LinkGeometryError, fit_spheres
+
+        robot, sym = self.robot, self.robot.symbolic
+        geometry = build_geometry_model(robot)
+        spheres = {}
+        for i, pair in enumerate(spec.pairs):
+            for link in pair:
+                if link not in spheres:
+                    try:
+                        spheres[link] = fit_spheres(robot, link, spec.spheres, geometry)
+                    except LinkGeometryError as exc:
+                        raise ConfigError(self.config.file, f"self_collision.pairs[{i}]", exc.args[0]) from None
+        q = ca.SX.sym("q", robot.nq)
+        kin = sym.kinematics(q)
+        world = {
+            link: [sym.frame_placement(kin, link).act_point(ca.DM(c)) for c in s.centers] for link, s in spheres.items()
+        }
+        rows = []
+        for a, b in spec.pairs:
+            gaps = [
+                ca.sumsqr(ca_ - cb) - (ra + rb + spec.margin) ** 2
+                for ca_, ra in zip(world[a], spheres[a].radii, strict=True)
+                for cb, rb in zip(world[b], spheres[b].radii, strict=True)
+            ]
+            rows.append(ca.vertcat(*gaps))
+        fn = ca.Function("self_collision", [q], rows)
+        swap = robot.spec.symmetry.swap
+        pairs = {tuple(sorted(p)) for p in spec.pairs}
+        mirrored = {tuple(sorted(mirrored_name(n, swap) for n in p)) for p in spec.pairs}
+        closed = pairs == mirrored if self.system.mirror else True
+        last = len(self.domains) - 1
+        for dv in self.domains:
+            n = dv.domain.nodes
+            first = 1 if dv.index > 0 else 0
+            end = n - 1 if dv.index == last and closed else n
+            for k in range(first, end):
+                for (a, b), gap in zip(spec.pairs, fn.call([dv.Q[:, k]]), strict=True):
+                    self.nlp.constrain(f"self_collision[{a}/{b}]", f"{dv.prefix()}[{k}]", gap, lb=0.0, ub=np.inf)
 
     def _virtual_constraints(self, dv, label, ys, held, basis, dbasis, p_ref) -> None:
         """y(q_k) = B(α, s_k) at every node and ẏ = B'(α, 0)/T at the domain start (not for the relaxed problem)."""
