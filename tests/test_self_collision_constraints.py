@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STAND = ROOT / "robots" / "g1" / "stand.yaml"
 HANDS_AND_HIPS = [["left_hip_roll_link", "left_wrist_yaw_link"], ["right_hip_roll_link", "right_wrist_yaw_link"]]
 KNEES = ["left_knee_link", "right_knee_link"]
+FEET = ["left_ankle_roll_link", "right_ankle_roll_link"]  # the URDF's sole spheres, kept as they are
 # the hips rolled inwards: standing on them brings the knees together
 KNOCK_KNEED = {"left_hip_roll_joint": [-0.5236, -0.2], "right_hip_roll_joint": [0.2, 0.5236]}
 
@@ -54,6 +55,14 @@ def test_fitted_spheres_cover_the_link_mesh(g1, link: str):
     assert uncovered_distance(spheres, samples) <= 1e-12
     extent = np.ptp(triangles.reshape(-1, 3), axis=0)
     assert len(spheres.radii) == 3 and spheres.radii.max() <= 0.5 * np.linalg.norm(extent)
+
+
+def test_a_links_own_spheres_are_kept(g1):
+    """The G1's soles are four spheres in the URDF: they are the link's spheres, at their places."""
+    spheres = fit_spheres(g1, "left_ankle_roll_link")
+    np.testing.assert_allclose(spheres.radii, 0.005)
+    np.testing.assert_allclose(sorted(spheres.centers[:, 0]), [-0.05, -0.05, 0.12, 0.12], atol=1e-9)
+    np.testing.assert_allclose(spheres.centers[:, 2], -0.03, atol=1e-9)
 
 
 @pytest.mark.parametrize(
@@ -119,8 +128,8 @@ def _solve(path: Path, tmp_path: Path):
 @pytest.mark.slow
 def test_a_colliding_g1_stance_solves_collision_free_with_the_constraints(tmp_path: Path, g1):
     """The G1 standing on hips rolled inwards: unconstrained, its knees pass into each other (and its hands rest
-    inside its hips, as in the shipped standing pose). With the knees and the hands and hips constrained to a
-    2 cm margin, the coal check of every link pair's meshes finds no contact, and the knees keep the margin."""
+    inside its hips, as in the shipped standing pose). With the knees, the feet and the hands and hips constrained
+    to a 1 cm margin, the coal check of every link pair's meshes finds no contact, and each pair keeps the margin."""
     collision = SelfCollision(g1)
     free = tmp_path / "free"
     free.mkdir()
@@ -129,11 +138,11 @@ def test_a_colliding_g1_stance_solves_collision_free_with_the_constraints(tmp_pa
     knees = [collision.link_distance(q, *KNEES) for q in unconstrained.data.q]
     assert min(knees) < -0.005
 
-    spec = {"pairs": [KNEES, *HANDS_AND_HIPS], "margin": 0.02}
+    spec = {"pairs": [KNEES, FEET, *HANDS_AND_HIPS], "margin": 0.01}
     _, tr, gait = _solve(_g1_problem(tmp_path, joint_bounds=KNOCK_KNEED, self_collision=spec), tmp_path)
     assert gait.data.solver_status == "Solve_Succeeded"
     clearance = collision.trajectory_clearance(gait.data.q)
     assert clearance.distance > 0, clearance
-    for pair in (KNEES, *HANDS_AND_HIPS):
-        assert min(collision.link_distance(q, *pair) for q in gait.data.q) >= 0.02 - 1e-6, pair
+    for pair in (KNEES, FEET, *HANDS_AND_HIPS):
+        assert min(collision.link_distance(q, *pair) for q in gait.data.q) >= 0.01 - 1e-6, pair
     assert any(r.group.startswith("self_collision[") for r in tr.nlp.rows)

@@ -33,25 +33,30 @@ class LinkGeometryError(KeyError):
     """A link named for clearance constraints has no collision mesh to fit spheres to."""
 
 
+def _link_objects(robot: Robot, link: str, geometry) -> list:
+    objects = [g for g in geometry.geometryObjects if robot.model.frames[g.parentFrame].name == link]
+    if not objects:
+        raise LinkGeometryError(f"link {link!r} has no collision mesh")
+    return objects
+
+
 def link_triangles(robot: Robot, link: str, geometry=None) -> np.ndarray:
-    """The triangles [n, 3, 3] of ``link``'s collision geometry, in the link's frame; a primitive sphere becomes
-    a degenerate triangle at its centre of its radius (handled by :func:`fit_spheres`)."""
+    """The triangles [n, 3, 3] of ``link``'s collision meshes, in the link's frame (its primitive spheres are not
+    triangles: :func:`fit_spheres` keeps them as they are)."""
     geometry = geometry if geometry is not None else build_geometry_model(robot)
     model = robot.model
     triangles = []
-    for g in geometry.geometryObjects:
-        if model.frames[g.parentFrame].name != link:
-            continue
+    for g in _link_objects(robot, link, geometry):
         shape = g.geometry
+        if isinstance(shape, coal.Sphere):
+            continue
         if not isinstance(shape, coal.BVHModelBase):
             raise LinkGeometryError(f"link {link!r}: collision geometry {type(shape).__name__} is not a mesh")
         link_from_geometry = model.frames[g.parentFrame].placement.actInv(g.placement)
         vertices = np.asarray(shape.vertices()) @ link_from_geometry.rotation.T + link_from_geometry.translation
         faces = np.array([[t[0], t[1], t[2]] for t in (shape.tri_indices(i) for i in range(shape.num_tris))])
         triangles.append(vertices[faces])
-    if not triangles:
-        raise LinkGeometryError(f"link {link!r} has no collision mesh")
-    return np.concatenate(triangles)
+    return np.concatenate(triangles) if triangles else np.zeros((0, 3, 3))
 
 
 def _principal_axis(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -73,13 +78,22 @@ def _principal_axis(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fit_spheres(robot: Robot, link: str, count: int = 3, geometry=None) -> LinkSpheres:
-    """``count`` spheres covering ``link``'s collision mesh (see the module docstring)."""
+    """``count`` spheres covering ``link``'s collision mesh (see the module docstring); spheres the URDF itself
+    gives the link (such as the G1's sole spheres) are kept as they are."""
+    geometry = geometry if geometry is not None else build_geometry_model(robot)
+    centers, radii = [], []
+    for g in _link_objects(robot, link, geometry):
+        if isinstance(g.geometry, coal.Sphere):
+            placement = robot.model.frames[g.parentFrame].placement.actInv(g.placement)
+            centers.append(placement.translation.copy())
+            radii.append(float(g.geometry.radius))
     triangles = link_triangles(robot, link, geometry)
+    if not len(triangles):
+        return LinkSpheres(link, np.array(centers), np.array(radii))
     origin, axis = _principal_axis(triangles)
     along = (triangles.mean(axis=1) - origin) @ axis
     edges = np.linspace(along.min(), along.max(), count + 1)
     slab = np.clip(np.searchsorted(edges, along, side="right") - 1, 0, count - 1)
-    centers, radii = [], []
     for s in range(count):
         points = triangles[slab == s].reshape(-1, 3)
         if not len(points):
