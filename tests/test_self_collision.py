@@ -115,7 +115,7 @@ def test_rabbit_has_no_collision_geometry_and_no_column():
     assert "self clear" not in format_checks(checks)
 
 
-def test_collision_section_keeps_the_model_hash_and_names_bad_links(tmp_path: Path, g1):
+def test_collision_section_keeps_the_model_hash_and_names_bad_links(tmp_path: Path, g1, g1_collision):
     """Which links may touch is not part of the dynamics: libraries stay valid when it changes."""
     text = without_collision_section(G1_ROBOT.read_text())
     assert "collision:" not in text
@@ -129,7 +129,7 @@ def test_collision_section_keeps_the_model_hash_and_names_bad_links(tmp_path: Pa
     assert edited.spec.collision.tolerance == 0.01
     collision = SelfCollision(edited)
     assert ("left_hip_roll_link", "left_wrist_yaw_link") not in collision.link_pairs
-    assert len(collision.link_pairs) == len(SelfCollision(g1).link_pairs) - 1
+    assert collision.link_pairs == g1_collision.link_pairs - {("left_hip_roll_link", "left_wrist_yaw_link")}
     robot_file.write_text(text + "collision:\n  allowed_pairs: [[left_knee_link, left_kne_link]]\n")
     with pytest.raises(ConfigError) as err:
         SelfCollision(load_robot(robot_file))
