@@ -14,7 +14,7 @@ from hybridopt.gaitlib import Gait, GaitLibrary
 from hybridopt.model.collision import SelfCollision
 from hybridopt.model.robot import load_robot
 from hybridopt.model.robot_config import without_collision_section
-from hybridopt.verify import check_gait, find_robot_file, format_checks, problem_of, verify_library
+from hybridopt.verify import Tolerances, check_gait, find_robot_file, format_checks, problem_of, verify_library
 
 ROOT = Path(__file__).resolve().parents[1]
 G1_RUN = ROOT / "library" / "g1_run.h5"
@@ -86,9 +86,11 @@ def test_a_colliding_g1_posture_fails_verify(g1_collision: SelfCollision, g1):
     assert check_gait(g1, problem, gait, collision=g1_collision).ok
     qs[7] = q
     broken = Gait(gait.name, dataclasses.replace(gait.data, q=qs))
-    check = check_gait(g1, problem, broken, collision=g1_collision)
+    check = check_gait(g1, problem, broken, Tolerances(self_collision=DEFAULT_TOLERANCE), collision=g1_collision)
     (failure,) = [f for f in check.failures if "penetrate" in f]
-    assert "at node 7" in failure and "mm" in failure
+    assert "at node 7" in failure and "> 5 mm" in failure
+    # the G1's own, wider tolerance does not admit it either
+    assert any("penetrate" in f for f in check_gait(g1, problem, broken, collision=g1_collision).failures)
     assert check.metrics["self_clearance"] < -0.01
 
 
