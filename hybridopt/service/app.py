@@ -1,0 +1,394 @@
+"""The FastAPI application of ``hybridopt serve``: libraries, references, downloads, figures, jobs and the page.
+
+Every error a request can cause is an HTTP 4xx answer whose ``detail`` names the problem; the names used in paths
+are checked before any file is touched (:func:`hybridopt.service.catalog.check_name`). Writes (``POST``,
+``DELETE``) need the bearer token when the server has one, compared in constant time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+import io
+import json
+import math
+import tempfile
+from collections import OrderedDict
+from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import Depends, FastAPI, HTTPException, Query, Request
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, Field
+
+from hybridopt.gaitlib import GaitLibraryError, LibraryHeader, write_library
+from hybridopt.service.catalog import BadNameError, Catalog, Entry, UnknownLibraryError, check_name
+from hybridopt.service.jobs import JobLimitError, JobManager, JobRequest, UnknownJobError
+from hybridopt.service.problems import MAX_YAML_BYTES, ProblemError, ProblemTooLargeError, check_speeds, resolve_problem
+from hybridopt.service.references import SamplingError, jsonable, sample_reference
+from hybridopt.service.renders import NoRobotError, Renders
+from hybridopt.service.store import FINAL, QUEUED, RUNNING, JobStore
+
+STATIC = Path(__file__).parent / "static"
+MAX_BODY_BYTES = 2 * MAX_YAML_BYTES  # a job request: the problem text and a few fields
+CHUNK = 64 * 1024
+REFERENCE_CACHE = 512
+BEARER = HTTPBearer(auto_error=False)
+NODE_ARRAYS = (
+    *("t", "domain_index", "q", "v", "a", "tau", "contact_wrench", "contact_point", "outputs", "outputs_dot"),
+    *("bezier", "domain_durations"),
+)
+
+
+@dataclass
+class Settings:
+    """What ``hybridopt serve`` was told: the served directory, the robots directory, the token and the job
+    engine's settings."""
+
+    root: Path
+    robots: Path
+    token: str | None = None
+    scheduler: str | None = None
+    workers: int | None = None
+    max_running: int = 1
+    max_queued: int = 4
+
+
+class JobBody(BaseModel):
+    problem: str = Field(description="a problem name ROBOT/PROBLEM (e.g. rabbit/walk) or problem YAML text")
+    speeds: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+        default=None, description="solve these speeds (m/s) instead of the problem's; merged into the library"
+    )
+    start_from: str | None = Field(default=None, description="a served library to start the first speed from")
+    name: str | None = Field(default=None, description="the library to publish (default: the problem's output)")
+    robot: str | None = Field(
+        default=None, description="for YAML text: the robots/ directory its relative paths resolve in"
+    )
+
+
+class _Services:
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.store = JobStore(settings.root)
+        self.catalog = Catalog(settings.root, settings.robots, self.store)
+        self.renders = Renders(self.catalog)
+        self.jobs = JobManager(
+            settings.root,
+            self.store,
+            scheduler=settings.scheduler,
+            workers=settings.workers,
+            max_running=settings.max_running,
+            max_queued=settings.max_queued,
+        )
+        self.references: OrderedDict[tuple[Any, ...], bytes] = OrderedDict()
+
+    def close(self) -> None:
+        self.jobs.close()
+        self.catalog.close()
+        self.store.close()
+
+
+def _error(status: int) -> Any:
+    async def handler(request: Request, exc: Exception) -> JSONResponse:
+        message = exc.args[0] if exc.args else type(exc).__name__
+        return JSONResponse({"detail": str(message)}, status_code=status)
+
+    return handler
+
+
+def create_app(settings: Settings) -> FastAPI:
+    """The application serving ``settings.root`` (its lifespan owns the job runner and the store)."""
+    services: dict[str, _Services] = {}
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        services["s"] = _Services(settings)
+        try:
+            yield
+        finally:
+            await asyncio.to_thread(services.pop("s").close)
+
+    app = FastAPI(
+        title="hybridopt gait-library service",
+        description="Gait libraries, their references sampled in time, and solve jobs on the Dask engine.",
+        lifespan=lifespan,
+    )
+    for exc_type, status in (
+        (UnknownLibraryError, 404),
+        (UnknownJobError, 404),
+        (BadNameError, 400),
+        (SamplingError, 400),
+        (ProblemTooLargeError, 413),
+        (ProblemError, 400),
+        (JobLimitError, 429),
+        (NoRobotError, 404),
+        (GaitLibraryError, 500),
+    ):
+        app.add_exception_handler(exc_type, _error(status))
+
+    def svc() -> _Services:
+        return services["s"]
+
+    def require_token(creds: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)]) -> None:
+        token = settings.token
+        if token is None:
+            return
+        given = creds.credentials if creds is not None else ""
+        if not hmac.compare_digest(given.encode("utf-8"), token.encode("utf-8")):
+            raise HTTPException(401, "a valid bearer token is required", headers={"WWW-Authenticate": "Bearer"})
+
+    @app.middleware("http")
+    async def limit_body(request: Request, call_next):
+        length = request.headers.get("content-length")
+        if length is not None and length.isdigit() and int(length) > MAX_BODY_BYTES:
+            return JSONResponse({"detail": f"request body of {length} bytes; at most {MAX_BODY_BYTES}"}, 413)
+        return await call_next(request)
+
+    def entry_of(lib: str) -> Entry:
+        return svc().catalog.get(lib)
+
+    def gait_of(entry: Entry, gait: str) -> str:
+        check_name(gait, "gait")
+        if gait == "standing" and entry.library.standing is not None:
+            raise HTTPException(400, "the standing pose is not served as a gait")
+        if gait not in entry.library:
+            raise HTTPException(404, f"no gait {gait!r} in {entry.name}; gaits: {', '.join(entry.library.names)}")
+        return gait
+
+    # -------------------------------------------------------------------------------------------- page, health
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html", media_type="text/html")
+
+    @app.get("/health")
+    def health() -> dict[str, Any]:
+        s = svc()
+        return {
+            "status": "ok",
+            "libraries": len(s.catalog.names()),
+            "jobs": {"running": s.store.count((RUNNING,)), "queued": s.store.count((QUEUED,))},
+        }
+
+    # -------------------------------------------------------------------------------------------- libraries
+    @app.get("/libraries")
+    def libraries() -> list[dict[str, Any]]:
+        """Every library: robot, gait count, speed range, the file's sha256 and its verification summary."""
+        s = svc()
+        out = []
+        for name in s.catalog.names():
+            try:
+                out.append(s.catalog.summary(s.catalog.get(name)))
+            except (UnknownLibraryError, GaitLibraryError) as exc:  # replaced or damaged meanwhile: say so, go on
+                out.append({"name": name, "error": str(exc)})
+        return out
+
+    @app.get("/libraries/{lib}")
+    def library(lib: str) -> dict[str, Any]:
+        """The metadata: outputs, domains, joint names, conventions, the gaits and the torque limits."""
+        return svc().catalog.metadata(entry_of(lib))
+
+    @app.get("/libraries/{lib}/library.h5")
+    def library_file(lib: str, request: Request) -> Response:
+        """The library file itself, streamed, with its sha256 as ETag (what clients cache by)."""
+        entry = entry_of(lib)
+        etag = f'"{entry.sha256}"'
+        if request.headers.get("if-none-match") == etag:
+            return Response(status_code=304, headers={"ETag": etag})
+        return FileResponse(
+            entry.path,
+            media_type="application/x-hdf5",
+            filename=f"{entry.name}.h5",
+            headers={"ETag": etag, "X-Content-SHA256": entry.sha256},
+            stat_result=None,
+        )
+
+    @app.get("/libraries/{lib}/gaits/{gait}")
+    def gait(lib: str, gait: str, format: Literal["json", "npz", "h5", "robot_rl"] = "json") -> Response:
+        """One gait's node arrays and attributes: JSON, or npz, a one-gait h5 library, or robot_rl YAML (zip)."""
+        entry = entry_of(lib)
+        name = gait_of(entry, gait)
+        data = entry.library.gait(name).data
+        if format == "json":
+            return _json_response(jsonable(_gait_dict(name, data)))
+        if format == "npz":
+            buf = io.BytesIO()
+            np.savez(buf, **_gait_arrays(data))
+            return _stream(buf.getvalue(), "application/octet-stream", f"{entry.name}_{name}.npz")
+        if format == "h5":
+            return _stream(
+                _one_gait_h5(entry.library.header, name, data), "application/x-hdf5", f"{entry.name}_{name}.h5"
+            )
+        return _stream(svc().renders.robot_rl_zip(entry, name), "application/zip", f"{entry.name}_{name}_robot_rl.zip")
+
+    @app.get("/libraries/{lib}/reference")
+    def reference(
+        lib: str,
+        speed: Annotated[float, Query(description="m/s, within the library's speed range")],
+        rate: Annotated[float, Query(gt=0, le=2000, description="samples per second")] = 200.0,
+        periods: Annotated[float, Query(gt=0, le=100, description="stored steps to sample")] = 2.0,
+        interpolate: bool = False,
+    ) -> Response:
+        """The reference sampled in time: q, v, τ, outputs, domain and contacts of the nearest gait, or of the gait
+        interpolated between the neighbours (``interpolate=true``); equal to the reader API's numbers."""
+        if not math.isfinite(speed):
+            raise SamplingError(f"speed {speed}: expected a finite number (m/s)")
+        s = svc()
+        entry = entry_of(lib)
+        key = (entry.sha256, speed, rate, periods, interpolate)
+        body = s.references.get(key)
+        if body is None:
+            ref = sample_reference(entry.library, speed, rate=rate, periods=periods, interpolate=interpolate)
+            body = json.dumps({"library": entry.name, "sha256": entry.sha256, **jsonable(ref)}).encode()
+            s.references[key] = body
+            while len(s.references) > REFERENCE_CACHE:
+                s.references.popitem(last=False)
+        return Response(body, media_type="application/json")
+
+    @app.get("/libraries/{lib}/gaits/{gait}/plot.png")
+    def plot(lib: str, gait: str, kind: Literal["gait", "library"] = "gait") -> Response:
+        """The gait figure (outputs vs Bézier, torques vs limits, contact forces), or with kind=library the
+        library figure (``hybridopt plot``)."""
+        entry = entry_of(lib)
+        name = gait_of(entry, gait)
+        return Response(svc().renders.plot_png(entry, name, kind), media_type="image/png")
+
+    @app.get("/libraries/{lib}/gaits/{gait}/view")
+    def view(lib: str, gait: str) -> Response:
+        """The meshcat page of the gait (``hybridopt view --html``): two steps played in a loop."""
+        entry = entry_of(lib)
+        name = gait_of(entry, gait)
+        return FileResponse(svc().renders.view_html(entry, name), media_type="text/html")
+
+    # -------------------------------------------------------------------------------------------- jobs
+    @app.post("/jobs", status_code=202, dependencies=[Depends(require_token)])
+    def submit(body: JobBody) -> dict[str, Any]:
+        """Queue a solve of a problem (by name, or YAML text); answers the job's id at once."""
+        s = svc()
+        if len(body.problem.encode("utf-8")) > MAX_YAML_BYTES:
+            raise ProblemTooLargeError(f"problem text is {len(body.problem.encode())} bytes; at most {MAX_YAML_BYTES}")
+        problem = resolve_problem(body.problem, settings.robots, body.robot)
+        check_speeds(problem.config, body.speeds)
+        name = check_name(body.name if body.name is not None else problem.library_name)
+        start_from = None
+        if body.start_from is not None:
+            start_from = entry_of(body.start_from).path
+        label = body.problem.strip() if problem.file is not None else "<yaml>"
+        job = s.jobs.submit(JobRequest(problem, label, name, body.speeds, start_from))
+        return {"id": job.id, "state": job.state, "url": f"/jobs/{job.id}"}
+
+    @app.get("/jobs")
+    def jobs() -> list[dict[str, Any]]:
+        return [j.as_dict() for j in svc().store.list()]
+
+    def job_record(job_id: str) -> dict[str, Any]:
+        check_name(job_id, "job")
+        s = svc()
+        job = s.store.get(job_id)
+        if job is None:
+            raise UnknownJobError(f"no job {job_id!r}")
+        return {**job.as_dict(), "rows": s.store.rows(job_id)}
+
+    @app.get("/jobs/{job_id}")
+    def job(job_id: str) -> dict[str, Any]:
+        """The job's state and its per-gait progress rows."""
+        return job_record(job_id)
+
+    @app.get("/jobs/{job_id}/events")
+    async def events(job_id: str, request: Request) -> StreamingResponse:
+        """Server-sent events: ``row`` for each progress row, ``state`` on each change, ``end`` when it is over."""
+        record = await asyncio.to_thread(job_record, job_id)
+        return StreamingResponse(
+            _event_stream(svc().store, record, request),
+            media_type="text/event-stream",
+            headers={"Cache-Control": "no-cache"},
+        )
+
+    @app.delete("/jobs/{job_id}", dependencies=[Depends(require_token)])
+    def cancel(job_id: str) -> dict[str, Any]:
+        """Cancel a queued or running job: its process is stopped and nothing is published."""
+        check_name(job_id, "job")
+        svc().jobs.cancel(job_id)
+        return job_record(job_id)
+
+    return app
+
+
+async def _event_stream(store: JobStore, record: dict[str, Any], request: Request) -> AsyncIterator[bytes]:
+    job_id = record["id"]
+    last_seq, last_state = -1, None
+    idle = 0.0
+    while True:
+        rows = await asyncio.to_thread(store.rows, job_id, last_seq)
+        job = await asyncio.to_thread(store.get, job_id)
+        for row in rows:
+            last_seq = row["seq"]
+            yield f"id: {last_seq}\nevent: row\ndata: {json.dumps(row)}\n\n".encode()
+        if job is not None and job.state != last_state:
+            last_state = job.state
+            yield f"event: state\ndata: {json.dumps(job.as_dict())}\n\n".encode()
+        if job is None or job.state in FINAL:
+            yield b"event: end\ndata: {}\n\n"
+            return
+        if await request.is_disconnected():
+            return
+        await asyncio.sleep(0.25)
+        idle += 0.25
+        if idle >= 10:
+            idle = 0.0
+            yield b": keep-alive\n\n"
+
+
+def _json_response(value: Any) -> Response:
+    return Response(json.dumps(value).encode(), media_type="application/json")
+
+
+def _chunks(data: bytes) -> Iterator[bytes]:
+    for i in range(0, len(data), CHUNK):
+        yield data[i : i + CHUNK]
+
+
+def _stream(data: bytes, media_type: str, filename: str | None = None) -> StreamingResponse:
+    headers = {"Content-Length": str(len(data))}
+    if filename:
+        headers["Content-Disposition"] = f'attachment; filename="{filename}"'
+    return StreamingResponse(_chunks(data), media_type=media_type, headers=headers)
+
+
+def _gait_arrays(data) -> dict[str, np.ndarray]:
+    """A gait's arrays as plain (non-object) numpy arrays: what npz holds and ``np.load`` reads without pickle."""
+    arrays = {k: np.asarray(getattr(data, k)) for k in NODE_ARRAYS}
+    arrays["contact_names"] = np.array(data.contact_names, dtype=str)
+    arrays["contact_bodies"] = np.array(data.contact_bodies, dtype=str)
+    arrays["domains"] = np.array(data.domains, dtype=str)
+    for key in ("speed", "step_length", "step_duration"):
+        arrays[key] = np.asarray(float(getattr(data, key)))
+    return arrays
+
+
+def _gait_dict(name: str, data) -> dict[str, Any]:
+    return {
+        "name": name,
+        **_gait_arrays(data),
+        "converged": bool(data.converged),
+        "solver_status": data.solver_status,
+        "iterations": int(data.iterations),
+        "solve_time_s": float(data.solve_time_s),
+        "objective": float(data.objective),
+        "max_constraint_violation": float(data.max_constraint_violation),
+    }
+
+
+def _one_gait_h5(header: LibraryHeader, name: str, data) -> bytes:
+    """A library file holding this gait alone, written by the library writer (so it validates and reads back)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{name}.h5"
+        write_library(path, header, {name: data})
+        return path.read_bytes()
