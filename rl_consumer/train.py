@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
+from hybridopt.client import LibraryClient, LibraryClientError, is_url
 from rl_consumer.arguments import check_train_arguments, fail
 from rl_consumer.checkpoint import CheckpointError, apply_checkpoint, load_checkpoint
 from rl_consumer.config import DEFAULT_LIBRARY, RECIPES, TrainConfig, apply_recipe, load_run_config, to_dict
@@ -26,7 +27,8 @@ from rl_consumer.policy_init import zero_output_layer
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     d = TrainConfig()
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--library", default=str(DEFAULT_LIBRARY), help="gait library (HDF5)")
+    p.add_argument("--library", default=str(DEFAULT_LIBRARY),
+                   help="gait library (HDF5), or a served one: http://HOST:PORT/libraries/NAME")  # fmt: skip
     p.add_argument("--recipe", default="paper", choices=sorted(RECIPES),
                    help="the learning setup (rl_consumer/config.py: RECIPES); flags below override it")  # fmt: skip
     p.add_argument("--num-envs", type=int, default=None, help=f"default: the recipe's ({d.env.num_envs} for paper)")
@@ -59,6 +61,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--velocity-reward", type=float, default=None, metavar="WEIGHT",
                    help="weight of the (ours, not the paper's) forward-speed tracking reward")  # fmt: skip
     args = p.parse_args(argv)
+    if is_url(args.library):  # a served library: its file, cached by sha256, is what the env reads
+        try:
+            args.library = str(LibraryClient(args.library).fetch())
+        except LibraryClientError as e:
+            fail("train.py", str(e))
     check_train_arguments(args)
     return args
 

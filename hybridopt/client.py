@@ -1,0 +1,222 @@
+"""A served gait library (``hybridopt serve``) through the reader API's interface: ``LibraryClient(url)``.
+
+``speeds``, ``names``, ``nearest``, ``interpolate`` and ``reference`` answer as :class:`hybridopt.gaitlib.GaitLibrary`
+and the service's ``/reference`` do, from the server's numbers. Only httpx and numpy are needed (the Bézier helpers
+of :mod:`hybridopt.bezier` are numpy alone), so a consumer can use a library without h5py, CasADi or Pinocchio.
+
+Everything is cached by the library's sha256: gaits in memory, and the file itself (:meth:`LibraryClient.fetch`)
+on disk as ``<cache>/<sha256>.h5``, checked against that hash after download, so a library is downloaded once
+whatever its name, and a changed library on the server is never confused with the old one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+from hybridopt.bezier import bezier_derivative_eval, bezier_eval
+
+DEFAULT_CACHE = Path(os.environ.get("HYBRIDOPT_CACHE", Path.home() / ".cache" / "hybridopt")) / "libraries"
+_ARRAYS = {"t", "domain_index", "q", "v", "a", "tau", "contact_wrench", "contact_point", "outputs", "outputs_dot"}
+
+
+class LibraryClientError(RuntimeError):
+    """The server refused a request or is unreachable; the message carries its ``detail``."""
+
+
+def is_url(text: str | os.PathLike[str]) -> bool:
+    return str(text).startswith(("http://", "https://"))
+
+
+class RemoteGait:
+    """A gait as the server gives it, with the evaluation methods of :class:`hybridopt.gaitlib.Gait`."""
+
+    def __init__(self, name: str, fields: dict[str, Any], interpolated: bool = False) -> None:
+        self.name = name
+        self.interpolated = interpolated
+        self.fields = fields
+        self._ends = np.cumsum(np.asarray(fields["domain_durations"], dtype=float))
+
+    def __getattr__(self, key: str) -> Any:
+        if key == "fields":
+            raise AttributeError(key)
+        try:
+            return self.fields[key]
+        except KeyError:
+            raise AttributeError(key) from None
+
+    def __repr__(self) -> str:
+        kind = "interpolated " if self.interpolated else ""
+        return f"<{kind}RemoteGait {self.name!r} speed={self.fields['speed']:g} m/s>"
+
+    def domain_phase(self, phase: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """As ``Gait.domain_phase``: (domain index, domain phase) of step phases (wrapped modulo 1)."""
+        p = np.atleast_1d(np.asarray(phase, dtype=float))
+        p = np.where((p < 0.0) | (p > 1.0), np.mod(p, 1.0), p)
+        t = p * float(self.fields["step_duration"])
+        dd = np.asarray(self.fields["domain_durations"], dtype=float)
+        idx = np.minimum(np.searchsorted(self._ends, t, side="right"), len(dd) - 1)
+        s = np.clip((t - (self._ends[idx] - dd[idx])) / dd[idx], 0.0, 1.0)
+        return idx, s
+
+    def domain_at(self, phase: np.ndarray | float) -> np.ndarray:
+        return self.domain_phase(phase)[0]
+
+    def desired(self, phase: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """As ``Gait.desired``: outputs and their time derivatives on the gait's Bézier curves."""
+        idx, s = self.domain_phase(phase)
+        coeffs = np.asarray(self.fields["bezier"], dtype=float)[idx]
+        T = np.asarray(self.fields["domain_durations"], dtype=float)[idx][:, None]
+        return bezier_eval(coeffs, s), bezier_derivative_eval(coeffs, s) / T
+
+
+class LibraryClient:
+    """The library at ``url`` (``http://HOST:PORT/libraries/NAME``); ``token`` for a server that requires one."""
+
+    def __init__(
+        self,
+        url: str,
+        token: str | None = None,
+        cache_dir: str | os.PathLike[str] | None = None,
+        timeout: float = 30.0,
+        client: httpx.Client | None = None,
+    ) -> None:
+        self.url = url.rstrip("/")
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = client or httpx.Client(timeout=timeout, headers=headers)
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE
+        self._gaits: dict[tuple[str, str], RemoteGait] = {}
+        self.refresh()
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> LibraryClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _get(self, path: str, **params: Any) -> httpx.Response:
+        try:
+            response = self._http.get(self.url + path, params=params or None)
+        except httpx.HTTPError as exc:
+            raise LibraryClientError(f"{self.url}{path}: {exc}") from exc
+        if response.status_code >= 400:
+            try:
+                detail = response.json().get("detail", response.text)
+            except ValueError:
+                detail = response.text
+            raise LibraryClientError(f"{self.url}{path}: HTTP {response.status_code}: {detail}")
+        return response
+
+    def refresh(self) -> None:
+        """Read the metadata again (a library replaced on the server gets a new sha256, and new gaits)."""
+        self.metadata = self._get("").json()
+        gaits = sorted(self.metadata["gait_list"], key=lambda g: (g["speed"], g["name"]))
+        self._names = [g["name"] for g in gaits]
+        self._speeds = np.array([g["speed"] for g in gaits], dtype=float)
+
+    @property
+    def sha256(self) -> str:
+        return self.metadata["sha256"]
+
+    @property
+    def names(self) -> list[str]:
+        return list(self._names)
+
+    @property
+    def speeds(self) -> np.ndarray:
+        return self._speeds.copy()
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def gait(self, name: str) -> RemoteGait:
+        key = (self.sha256, name)
+        if key not in self._gaits:
+            raw = self._get(f"/gaits/{name}").json()
+            fields = {
+                k: np.asarray(v) if k in _ARRAYS or k in ("bezier", "domain_durations") else v for k, v in raw.items()
+            }
+            fields["domains"] = list(raw["domains"])
+            self._gaits[key] = RemoteGait(name, fields)
+        return self._gaits[key]
+
+    def nearest(self, speed: float) -> RemoteGait:
+        """The stored gait whose speed is closest (ties go to the slower gait), as ``GaitLibrary.nearest``."""
+        return self.gait(self._names[int(np.argmin(np.abs(self._speeds - speed)))])
+
+    def interpolate(self, speed: float) -> RemoteGait:
+        """As ``GaitLibrary.interpolate``: the Bézier coefficients, durations and step length blended linearly by
+        speed between the neighbouring gaits; no node arrays."""
+        lo_s, hi_s = self._speeds[0], self._speeds[-1]
+        if not lo_s <= speed <= hi_s:
+            raise ValueError(f"speed {speed} m/s outside the library's range [{lo_s}, {hi_s}] m/s")
+        i = int(np.clip(np.searchsorted(self._speeds, speed, side="right") - 1, 0, max(len(self) - 2, 0)))
+        a, b = self.gait(self._names[i]), self.gait(self._names[min(i + 1, len(self) - 1)])
+        if a.domains != b.domains or np.shape(a.bezier) != np.shape(b.bezier):
+            raise ValueError(f"cannot interpolate gaits {a.name!r} and {b.name!r}: domains or Bézier shapes differ")
+        w = 0.0 if b.speed == a.speed else (speed - a.speed) / (b.speed - a.speed)
+
+        def lerp(x: Any, y: Any) -> Any:
+            return (1.0 - w) * np.asarray(x, dtype=float) + w * np.asarray(y, dtype=float)
+
+        fields = {
+            "speed": float(speed),
+            "step_length": float(lerp(a.step_length, b.step_length)),
+            "step_duration": float(lerp(a.step_duration, b.step_duration)),
+            "domains": list(a.domains),
+            "domain_durations": lerp(a.domain_durations, b.domain_durations),
+            "bezier": lerp(a.bezier, b.bezier),
+            "converged": a.converged and b.converged,
+            "solver_status": "interpolated",
+        }
+        return RemoteGait(f"interpolated_{speed:g}", fields, interpolated=True)
+
+    def reference(
+        self, speed: float, rate: float = 200.0, periods: float = 2.0, interpolate: bool = False
+    ) -> dict[str, Any]:
+        """The server's ``/reference``: lists of numbers as numpy arrays (see hybridopt.service.references)."""
+        raw = self._get(
+            "/reference", speed=speed, rate=rate, periods=periods, interpolate=str(bool(interpolate)).lower()
+        ).json()
+        return {k: np.asarray(v) if isinstance(v, list) and k not in _NAMES else v for k, v in raw.items()}
+
+    def fetch(self) -> Path:
+        """The library file in the local cache (``<cache>/<sha256>.h5``), downloaded once and checked against
+        its sha256; open it with ``GaitLibrary.open`` for everything the reader API has."""
+        sha = self.sha256
+        path = self.cache_dir / f"{sha}.h5"
+        if path.is_file():
+            return path
+        self.cache_dir.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=self.cache_dir, prefix=f".{sha[:16]}.", suffix=".tmp")
+        digest = hashlib.sha256()
+        try:
+            with os.fdopen(fd, "wb") as f, self._http.stream("GET", self.url + "/library.h5") as response:
+                if response.status_code != 200:
+                    raise LibraryClientError(f"{self.url}/library.h5: HTTP {response.status_code}")
+                for chunk in response.iter_bytes():
+                    digest.update(chunk)
+                    f.write(chunk)
+            if digest.hexdigest() != sha:
+                raise LibraryClientError(
+                    f"{self.url}/library.h5: downloaded sha256 {digest.hexdigest()}, the server said {sha} (the "
+                    "library changed meanwhile? try again)"
+                )
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+
+_NAMES = {"gaits", "domains", "joint_names", "output_names", "contact_names"}
