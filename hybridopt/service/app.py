@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
+import orjson
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -31,7 +32,7 @@ from hybridopt.gaitlib import GaitLibraryError, LibraryHeader, write_library
 from hybridopt.service.catalog import BadNameError, Catalog, Entry, UnknownLibraryError, check_name
 from hybridopt.service.jobs import JobLimitError, JobManager, JobRequest, UnknownJobError
 from hybridopt.service.problems import MAX_YAML_BYTES, ProblemError, ProblemTooLargeError, check_speeds, resolve_problem
-from hybridopt.service.references import SamplingError, jsonable, sample_reference
+from hybridopt.service.references import SamplingError, sample_reference
 from hybridopt.service.renders import NoRobotError, Renders
 from hybridopt.service.store import FINAL, QUEUED, RUNNING, JobStore
 
@@ -70,6 +71,23 @@ class JobBody(BaseModel):
     robot: str | None = Field(
         default=None, description="for YAML text: the robots/ directory its relative paths resolve in"
     )
+
+
+class BodyLimit:
+    """413 for a request that announces a body over ``limit`` bytes, before anything reads it (plain ASGI: the
+    decorator middleware would add its cost to every request)."""
+
+    def __init__(self, app: Any, limit: int) -> None:
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] == "http":
+            length = dict(scope["headers"]).get(b"content-length", b"")
+            if length.isdigit() and int(length) > self.limit:
+                detail = f"request body of {int(length)} bytes; at most {self.limit}"
+                await JSONResponse({"detail": detail}, 413)(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
 
 
 class _Services:
@@ -143,12 +161,7 @@ def create_app(settings: Settings) -> FastAPI:
         if not hmac.compare_digest(given.encode("utf-8"), token.encode("utf-8")):
             raise HTTPException(401, "a valid bearer token is required", headers={"WWW-Authenticate": "Bearer"})
 
-    @app.middleware("http")
-    async def limit_body(request: Request, call_next):
-        length = request.headers.get("content-length")
-        if length is not None and length.isdigit() and int(length) > MAX_BODY_BYTES:
-            return JSONResponse({"detail": f"request body of {length} bytes; at most {MAX_BODY_BYTES}"}, 413)
-        return await call_next(request)
+    app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
 
     def entry_of(lib: str) -> Entry:
         return svc().catalog.get(lib)
@@ -221,7 +234,7 @@ def create_app(settings: Settings) -> FastAPI:
         name = gait_of(entry, gait)
         data = entry.library.gait(name).data
         if format == "json":
-            return _json_response(jsonable(_gait_dict(name, data)))
+            return Response(_dumps(_gait_dict(name, data)), media_type="application/json")
         if format == "npz":
             buf = io.BytesIO()
             np.savez(buf, **_gait_arrays(data))
@@ -233,7 +246,7 @@ def create_app(settings: Settings) -> FastAPI:
         return _stream(svc().renders.robot_rl_zip(entry, name), "application/zip", f"{entry.name}_{name}_robot_rl.zip")
 
     @app.get("/libraries/{lib}/reference")
-    def reference(
+    async def reference(
         lib: str,
         speed: Annotated[float, Query(description="m/s, within the library's speed range")],
         rate: Annotated[float, Query(gt=0, le=2000, description="samples per second")] = 200.0,
@@ -241,16 +254,21 @@ def create_app(settings: Settings) -> FastAPI:
         interpolate: bool = False,
     ) -> Response:
         """The reference sampled in time: q, v, τ, outputs, domain and contacts of the nearest gait, or of the gait
-        interpolated between the neighbours (``interpolate=true``); equal to the reader API's numbers."""
+        interpolated between the neighbours (``interpolate=true``); equal to the reader API's numbers.
+
+        Served on the event loop (a millisecond of numpy and orjson: a thread hop would cost more than it frees);
+        only reading a new or changed library file goes to a thread."""
         if not math.isfinite(speed):
             raise SamplingError(f"speed {speed}: expected a finite number (m/s)")
         s = svc()
-        entry = entry_of(lib)
+        entry = s.catalog.loaded(lib) or await asyncio.to_thread(entry_of, lib)
         key = (entry.sha256, speed, rate, periods, interpolate)
         body = s.references.get(key)
-        if body is None:
+        if body is not None:
+            s.references.move_to_end(key)
+        else:
             ref = sample_reference(entry.library, speed, rate=rate, periods=periods, interpolate=interpolate)
-            body = json.dumps({"library": entry.name, "sha256": entry.sha256, **jsonable(ref)}).encode()
+            body = _dumps({"library": entry.name, "sha256": entry.sha256, **ref})
             s.references[key] = body
             while len(s.references) > REFERENCE_CACHE:
                 s.references.popitem(last=False)
@@ -350,8 +368,14 @@ async def _event_stream(store: JobStore, record: dict[str, Any], request: Reques
             yield b": keep-alive\n\n"
 
 
-def _json_response(value: Any) -> Response:
-    return Response(json.dumps(value).encode(), media_type="application/json")
+def _dumps(value: dict[str, Any]) -> bytes:
+    """JSON of a dict of numbers and numpy arrays: orjson writes arrays directly, each float in its shortest
+    round-trip form (what a reader parses back bit for bit)."""
+    ready = {
+        k: (v.tolist() if v.dtype.kind in "USO" else np.ascontiguousarray(v)) if isinstance(v, np.ndarray) else v
+        for k, v in value.items()
+    }
+    return orjson.dumps(ready, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def _chunks(data: bytes) -> Iterator[bytes]:
@@ -381,6 +405,7 @@ def _gait_dict(name: str, data) -> dict[str, Any]:
     return {
         "name": name,
         **_gait_arrays(data),
+        **{key: float(getattr(data, key)) for key in ("speed", "step_length", "step_duration")},
         "converged": bool(data.converged),
         "solver_status": data.solver_status,
         "iterations": int(data.iterations),

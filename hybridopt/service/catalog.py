@@ -80,6 +80,18 @@ class Catalog:
     def path_of(self, name: str) -> Path:
         return self.root / f"{check_name(name)}.h5"
 
+    def loaded(self, name: str) -> Entry | None:
+        """The library ``name`` if it is read already and its file has not changed since (a stat, no read)."""
+        with self._lock:
+            entry = self._entries.get(name)
+        if entry is None:
+            return None
+        try:
+            st = entry.path.stat()
+        except FileNotFoundError:
+            return None
+        return entry if (st.st_ino, st.st_size, st.st_mtime_ns) == entry.stamp else None
+
     def get(self, name: str) -> Entry:
         """The library ``name``, read again only when its file changed; UnknownLibraryError if there is none."""
         path = self.path_of(name)

@@ -14,6 +14,7 @@ and domain phase, so a contact force never bleeds across a touchdown.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -72,9 +73,17 @@ def sample_times(step_duration: float, rate: float, periods: float) -> np.ndarra
 
 def domain_contacts(lib: GaitLibrary, contact_names: list[str]) -> np.ndarray:
     """Which contacts each domain holds [n_d, nc], from the problem text stored in the library."""
-    problem = yaml.safe_load(lib.header.problem_yaml) or {}
+    return _held(lib.header.problem_yaml, tuple(contact_names))
+
+
+@functools.lru_cache(maxsize=64)
+def _held(problem_yaml: str, contact_names: tuple[str, ...]) -> np.ndarray:
+    """(Parsing the problem text costs more than sampling a reference: once per library.)"""
+    problem = yaml.safe_load(problem_yaml) or {}
     domains = problem.get("domains", [])
-    return np.array([[c in (d.get("contacts") or []) for c in contact_names] for d in domains], dtype=bool)
+    held = np.array([[c in (d.get("contacts") or []) for c in contact_names] for d in domains], dtype=bool)
+    held.flags.writeable = False
+    return held
 
 
 def _node_times(gait: Gait, domain: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -84,21 +93,31 @@ def _node_times(gait: Gait, domain: np.ndarray, s: np.ndarray) -> np.ndarray:
     return starts[domain] + s * dd[domain]
 
 
-def _interp_nodes(gait: Gait, t: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Node array ``values`` [N, ...] linearly interpolated at times ``t`` [n] → [n, ...]."""
-    flat = np.asarray(values, dtype=float).reshape(len(gait.data.t), -1)
-    out = np.empty((len(t), flat.shape[1]))
-    for k in range(flat.shape[1]):
-        out[:, k] = np.interp(t, gait.data.t, flat[:, k])
-    return out.reshape((len(t), *np.shape(values)[1:]))
+def _interp_weights(nodes: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For times ``t``: the node before each (index j) and the weight of the node after it, as ``np.interp``
+    finds them (nodes[j] <= t < nodes[j + 1]; outside the nodes, the end values; at a repeated node time, the
+    later node)."""
+    n = len(nodes)
+    if n == 1:
+        return np.zeros(len(t), dtype=int), np.zeros(len(t))
+    j = np.clip(np.searchsorted(nodes, t, side="right") - 1, 0, n - 2)
+    dt = nodes[j + 1] - nodes[j]
+    f = np.divide(t - nodes[j], dt, out=np.zeros(len(t)), where=dt > 0)
+    return j, np.clip(f, 0.0, 1.0)
 
 
 _NODE_KEYS = ("q", "v", "tau", "contact_wrench")
 
 
 def _nodes_at(gait: Gait, domain: np.ndarray, s: np.ndarray) -> dict[str, np.ndarray]:
-    t = _node_times(gait, domain, s)
-    return {key: _interp_nodes(gait, t, getattr(gait.data, key)) for key in _NODE_KEYS}
+    """The node arrays linearly interpolated at the points (domain, domain phase s): every array at once."""
+    j, f = _interp_weights(np.asarray(gait.data.t, dtype=float), _node_times(gait, domain, s))
+    out = {}
+    for key in _NODE_KEYS:
+        values = np.asarray(getattr(gait.data, key), dtype=float)
+        w = f.reshape((-1,) + (1,) * (values.ndim - 1))
+        out[key] = (1.0 - w) * values[j] + w * values[j + 1] if len(values) > 1 else values[j]
+    return out
 
 
 def sample_reference(
