@@ -262,6 +262,9 @@ def test_bad_requests_are_named_4xx(http):
     assert response.status_code == 404 and "rabbit_walk" in response.json()["detail"]
     response = http.get("/libraries/rabbit_walk/reference", params={"speed": 3.0})
     assert response.status_code == 400 and "outside the library's range" in response.json()["detail"]
+    response = http.get("/libraries/rabbit_walk/reference", params={"speed": 0.5, "rate": 2000, "periods": 100})
+    assert response.status_code == 400 and "samples asked" in response.json()["detail"]
+    assert http.get("/libraries/rabbit_walk/reference", params={"speed": "nan"}).status_code in (400, 422)
     assert http.get("/libraries/rabbit_walk/gaits/v9_999").status_code == 404
     for path in ("/libraries/..%2F..%2Fetc%2Fpasswd", "/libraries/rabbit_walk/gaits/..%2F..%2Fg1_run"):
         assert http.get(path).status_code in (400, 404), path

@@ -39,6 +39,7 @@ from hybridopt.service.store import FINAL, QUEUED, RUNNING, JobStore
 STATIC = Path(__file__).parent / "static"
 MAX_BODY_BYTES = 2 * MAX_YAML_BYTES  # a job request: the problem text and a few fields
 CHUNK = 64 * 1024
+STREAM_ABOVE = 2 * 2**20  # answers larger than this go out in chunks
 REFERENCE_CACHE = 512
 BEARER = HTTPBearer(auto_error=False)
 NODE_ARRAYS = (
@@ -272,6 +273,8 @@ def create_app(settings: Settings) -> FastAPI:
             s.references[key] = body
             while len(s.references) > REFERENCE_CACHE:
                 s.references.popitem(last=False)
+        if len(body) > STREAM_ABOVE:
+            return _stream(body, "application/json")
         return Response(body, media_type="application/json")
 
     @app.get("/libraries/{lib}/gaits/{gait}/plot.png")

@@ -24,7 +24,7 @@ import yaml
 
 from hybridopt.gaitlib import Gait, GaitLibrary
 
-MAX_SAMPLES = 20_000  # a bound on one answer's size, whatever rate and periods ask for
+MAX_SAMPLES = 10_000  # a bound on one answer's size, whatever rate and periods ask for
 
 
 class SamplingError(ValueError):
