@@ -138,7 +138,9 @@ def http(server: Server) -> httpx.Client:
 def test_health_and_docs(http):
     assert http.get("/health").json()["status"] == "ok"
     assert "/libraries/{lib}/reference" in http.get("/openapi.json").json()["paths"]
-    assert http.get("/docs").status_code == 200
+    docs = http.get("/docs")
+    assert docs.status_code == 200 and "/static/vendor/swagger-ui/swagger-ui-bundle.js" in docs.text
+    assert http.get("/static/vendor/swagger-ui/swagger-ui-bundle.js").status_code == 200
 
 
 def test_libraries_list_robot_count_range_sha_and_verification(http, served):
@@ -305,7 +307,8 @@ def test_bad_problems_are_refused_with_named_errors(http):
 
 # ------------------------------------------------------------------------------------------------ jobs
 def test_job_solves_verifies_and_publishes(http, served):
-    job = _post(http, {"problem": "rabbit/walk", "speeds": [0.45, 0.55], "name": "rabbit_job"})
+    body = {"problem": "rabbit/walk", "speeds": [0.45, 0.55], "name": "rabbit_job", "start_from": "rabbit_walk"}
+    job = _post(http, body)
     assert job.status_code == 202
     job_id = job.json()["id"]
     events, rows = [], []
@@ -464,6 +467,8 @@ def test_page_in_chromium(server, served, tmp_path):
             shot = Path(os.environ.get("HYBRIDOPT_SCREENSHOT", tmp_path / "service.png"))
             page.screenshot(path=str(shot), full_page=True)
             assert shot.stat().st_size > 10_000
+            page.goto(server.url + "/docs")  # the vendored Swagger UI draws the operations, offline
+            page.get_by_text("/libraries/{lib}/reference", exact=True).wait_for()
         finally:
             browser.close()
     assert (served / "rabbit_page.h5").is_file()

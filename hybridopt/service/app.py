@@ -23,7 +23,8 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import orjson
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response, StreamingResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
@@ -137,6 +138,8 @@ def create_app(settings: Settings) -> FastAPI:
         title="hybridopt gait-library service",
         description="Gait libraries, their references sampled in time, and solve jobs on the Dask engine.",
         lifespan=lifespan,
+        docs_url=None,  # served below from the vendored Swagger UI: the page must not need the internet
+        redoc_url=None,
     )
     for exc_type, status in (
         (UnknownLibraryError, 404),
@@ -181,6 +184,16 @@ def create_app(settings: Settings) -> FastAPI:
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
         return FileResponse(STATIC / "index.html", media_type="text/html")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json",
+            title=f"{app.title}: API",
+            swagger_js_url="/static/vendor/swagger-ui/swagger-ui-bundle.js",
+            swagger_css_url="/static/vendor/swagger-ui/swagger-ui.css",
+            swagger_favicon_url="/favicon.ico",
+        )
 
     @app.get("/favicon.ico", include_in_schema=False)
     def favicon() -> Response:
