@@ -1,9 +1,11 @@
 """Latency of the service's ``/reference`` under concurrent clients, against a live server on loopback.
 
 Starts ``hybridopt serve`` on a copy of the shipped libraries (a free 127.0.0.1 port), then runs CLIENTS threads,
-each with its own httpx connection, asking for the reference at a random speed of the library (so answers are
-computed, not served from the server's cache) for SECONDS, at most MAX_REQUESTS requests per client. Prints p50,
-p99 and the largest latency and the error count (any answer but 200, or a failed connection) per request kind.
+each with its own httpx connection, asking for the reference at a random speed of the library (an interpolated
+answer is computed for every request; the nearest gait's is computed once per gait and its speed written into
+each answer) for SECONDS, at most MAX_REQUESTS requests per client. Prints p50,
+p99 and the largest latency and the error count (any answer but 200, or a failed connection) per request kind,
+and the CPU time per request of the server process and of the clients (this process), which share the machine.
 
     python benchmarks/serve.py [--library g1_run] [--clients 8] [--seconds 20]
 """
@@ -88,7 +90,7 @@ def run_kind(url: str, library: str, interpolate: bool, clients: int, seconds: f
     }
     latencies: list[float] = []
     errors: list[float] = []
-    cpu = cpu_seconds(pid)
+    cpu, own = cpu_seconds(pid), time.process_time()
     stop = time.monotonic() + seconds
     threads = [
         threading.Thread(target=client_loop, args=(url, params, lo, hi, stop, i, latencies, errors))
@@ -98,7 +100,7 @@ def run_kind(url: str, library: str, interpolate: bool, clients: int, seconds: f
         t.start()
     for t in threads:
         t.join()
-    cpu = cpu_seconds(pid) - cpu
+    cpu, own = cpu_seconds(pid) - cpu, time.process_time() - own
     ms = np.array(latencies) * 1e3
     return {
         "kind": f"{library} {'interpolated' if interpolate else 'nearest'}",
@@ -109,6 +111,7 @@ def run_kind(url: str, library: str, interpolate: bool, clients: int, seconds: f
         "max": float(ms.max()) if len(ms) else float("nan"),
         "errors": len(errors),
         "cpu_ms": 1e3 * cpu / max(1, len(latencies) + len(errors)),
+        "client_ms": 1e3 * own / max(1, len(latencies) + len(errors)),
     }
 
 
@@ -141,12 +144,12 @@ def main() -> int:
             proc.wait(30)
     print(
         f"{'reference':<26} {'requests':>9} {'req/s':>7} {'p50 [ms]':>9} {'p99 [ms]':>9} {'max [ms]':>9} "
-        f"{'errors':>7} {'server CPU/req [ms]':>20}"
+        f"{'errors':>7} {'server CPU/req [ms]':>20} {'clients CPU/req [ms]':>21}"
     )
     for r in rows:
         print(
             f"{r['kind']:<26} {r['requests']:9d} {r['rate']:7.0f} {r['p50']:9.2f} {r['p99']:9.2f} {r['max']:9.2f} "
-            f"{r['errors']:7d} {r['cpu_ms']:20.2f}"
+            f"{r['errors']:7d} {r['cpu_ms']:20.2f} {r['client_ms']:21.2f}"
         )
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the end")
     return 1 if any(r["errors"] for r in rows) else 0

@@ -206,7 +206,7 @@ def test_reference_equals_the_reader_api(http, served, interpolate):
     expected = _expected_reference(lib, 0.5123, 200, 2, interpolate)
     for key, value in expected.items():
         np.testing.assert_allclose(np.asarray(ref[key]), value, rtol=0, atol=1e-12, err_msg=key)
-    assert ref["interpolated"] is interpolate
+    assert ref["interpolated"] is interpolate and ref["speed"] == 0.5123
     assert ref["gaits"] == (["v0_450", "v0_550"] if interpolate else ["v0_550"])
     assert np.asarray(ref["contact"])[:, 0].all() and not np.asarray(ref["contact"])[:, 1].any()  # left stance
 
@@ -215,6 +215,10 @@ def test_reference_of_a_running_library_has_flight(http, served):
     lib = GaitLibrary.open(served / "rabbit_run.h5")
     ref = http.get("/libraries/rabbit_run/reference", params={"speed": 1.5, "interpolate": "true"}).json()
     y, _ = lib.interpolate(1.5).desired(np.asarray(ref["phase"]))
+    again = http.get("/libraries/rabbit_run/reference", params={"speed": 1.31}).json()  # nearest, 1.4's answer
+    assert again["speed"] == 1.31 and again["gait"] == lib.nearest(1.31).name
+    cached = http.get("/libraries/rabbit_run/reference", params={"speed": 1.33}).json()
+    assert cached["speed"] == 1.33 and {**cached, "speed": 1.31} == again
     np.testing.assert_allclose(np.asarray(ref["outputs"]), y, rtol=0, atol=1e-12)
     contact, force = np.asarray(ref["contact"]), np.asarray(ref["contact_force"])
     assert (~contact.any(1)).any(), "no flight phase"

@@ -33,7 +33,7 @@ from hybridopt.gaitlib import GaitLibraryError, LibraryHeader, write_library
 from hybridopt.service.catalog import BadNameError, Catalog, Entry, UnknownLibraryError, check_name
 from hybridopt.service.jobs import JobLimitError, JobManager, JobRequest, UnknownJobError
 from hybridopt.service.problems import MAX_YAML_BYTES, ProblemError, ProblemTooLargeError, check_speeds, resolve_problem
-from hybridopt.service.references import SamplingError, sample_reference
+from hybridopt.service.references import SamplingError, check_speed, sample_reference
 from hybridopt.service.renders import NoRobotError, Renders
 from hybridopt.service.store import FINAL, QUEUED, RUNNING, JobStore
 
@@ -276,16 +276,26 @@ def create_app(settings: Settings) -> FastAPI:
             raise SamplingError(f"speed {speed}: expected a finite number (m/s)")
         s = svc()
         entry = s.catalog.loaded(lib) or await asyncio.to_thread(entry_of, lib)
-        key = (entry.sha256, speed, rate, periods, interpolate)
+        # the nearest gait's reference is the same for every speed nearest to it but for the speed itself, which
+        # is written into each answer: kept once per gait
+        if interpolate:
+            key: tuple[Any, ...] = (entry.sha256, speed, rate, periods, True)
+        else:
+            check_speed(entry.library, speed)
+            key = (entry.sha256, entry.library.nearest(speed).name, rate, periods, False)
         body = s.references.get(key)
         if body is not None:
             s.references.move_to_end(key)
         else:
             ref = sample_reference(entry.library, speed, rate=rate, periods=periods, interpolate=interpolate)
+            if not interpolate:
+                del ref["speed"]
             body = _dumps({"library": entry.name, "sha256": entry.sha256, **ref})
             s.references[key] = body
             while len(s.references) > REFERENCE_CACHE:
                 s.references.popitem(last=False)
+        if not interpolate:
+            body = b'{"speed":' + orjson.dumps(speed) + b"," + body[1:]
         if len(body) > STREAM_ABOVE:
             return _stream(body, "application/json")
         return Response(body, media_type="application/json")
