@@ -5,6 +5,7 @@ the application for any ASGI server."""
 from __future__ import annotations
 
 import ipaddress
+import os
 from pathlib import Path
 
 from hybridopt.errors import HybridoptError
@@ -47,6 +48,8 @@ def serve(
     root = Path(root)
     if not root.is_dir():
         raise ServeError(f"{root}: no such directory of gait libraries")
+    if not os.access(root, os.W_OK | os.X_OK):
+        raise ServeError(f"{root}: not writable; the service keeps its job records and jobs' work there")
     robots = Path(robots) if robots is not None else _default_robots()
     if not robots.is_dir():
         raise ServeError(f"{robots}: no such robots directory (give --robots DIR)")
