@@ -9,10 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import hmac
-import io
-import json
 import math
-import tempfile
 from collections import OrderedDict
 from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager
@@ -20,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import numpy as np
 import orjson
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi.openapi.docs import get_swagger_ui_html
@@ -29,13 +25,15 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
-from hybridopt.gaitlib import GaitLibraryError, LibraryHeader, write_library
+from hybridopt.gaitlib import GaitLibraryError
 from hybridopt.service.catalog import BadNameError, Catalog, Entry, UnknownLibraryError, check_name
+from hybridopt.service.events import job_events
+from hybridopt.service.formats import dumps, gait_h5, gait_json, gait_npz
 from hybridopt.service.jobs import JobLimitError, JobManager, JobRequest, UnknownJobError
 from hybridopt.service.problems import MAX_YAML_BYTES, ProblemError, ProblemTooLargeError, check_speeds, resolve_problem
 from hybridopt.service.references import SamplingError, check_speed, sample_reference
 from hybridopt.service.renders import NoRobotError, Renders
-from hybridopt.service.store import FINAL, QUEUED, RUNNING, JobStore
+from hybridopt.service.store import QUEUED, RUNNING, JobStore
 
 STATIC = Path(__file__).parent / "static"
 MAX_BODY_BYTES = 2 * MAX_YAML_BYTES  # a job request: the problem text and a few fields
@@ -43,10 +41,6 @@ CHUNK = 64 * 1024
 STREAM_ABOVE = 2 * 2**20  # answers larger than this go out in chunks
 REFERENCE_CACHE = 512
 BEARER = HTTPBearer(auto_error=False)
-NODE_ARRAYS = (
-    *("t", "domain_index", "q", "v", "a", "tau", "contact_wrench", "contact_point", "outputs", "outputs_dot"),
-    *("bezier", "domain_durations"),
-)
 
 
 @dataclass
@@ -248,15 +242,11 @@ def create_app(settings: Settings) -> FastAPI:
         name = gait_of(entry, gait)
         data = entry.library.gait(name).data
         if format == "json":
-            return Response(_dumps(_gait_dict(name, data)), media_type="application/json")
+            return Response(gait_json(name, data), media_type="application/json")
         if format == "npz":
-            buf = io.BytesIO()
-            np.savez(buf, **_gait_arrays(data))
-            return _stream(buf.getvalue(), "application/octet-stream", f"{entry.name}_{name}.npz")
+            return _stream(gait_npz(data), "application/octet-stream", f"{entry.name}_{name}.npz")
         if format == "h5":
-            return _stream(
-                _one_gait_h5(entry.library.header, name, data), "application/x-hdf5", f"{entry.name}_{name}.h5"
-            )
+            return _stream(gait_h5(entry.library.header, name, data), "application/x-hdf5", f"{entry.name}_{name}.h5")
         return _stream(svc().renders.robot_rl_zip(entry, name), "application/zip", f"{entry.name}_{name}_robot_rl.zip")
 
     @app.get("/libraries/{lib}/reference")
@@ -290,7 +280,7 @@ def create_app(settings: Settings) -> FastAPI:
             ref = sample_reference(entry.library, speed, rate=rate, periods=periods, interpolate=interpolate)
             if not interpolate:
                 del ref["speed"]
-            body = _dumps({"library": entry.name, "sha256": entry.sha256, **ref})
+            body = dumps({"library": entry.name, "sha256": entry.sha256, **ref})
             s.references[key] = body
             while len(s.references) > REFERENCE_CACHE:
                 s.references.popitem(last=False)
@@ -354,7 +344,7 @@ def create_app(settings: Settings) -> FastAPI:
         """Server-sent events: ``row`` for each progress row, ``state`` on each change, ``end`` when it is over."""
         record = await asyncio.to_thread(job_record, job_id)
         return StreamingResponse(
-            _event_stream(svc().store, record, request),
+            job_events(svc().store, record, request),
             media_type="text/event-stream",
             headers={"Cache-Control": "no-cache"},
         )
@@ -369,41 +359,6 @@ def create_app(settings: Settings) -> FastAPI:
     return app
 
 
-async def _event_stream(store: JobStore, record: dict[str, Any], request: Request) -> AsyncIterator[bytes]:
-    job_id = record["id"]
-    last_seq, last_state = -1, None
-    idle = 0.0
-    while True:
-        rows = await asyncio.to_thread(store.rows, job_id, last_seq)
-        job = await asyncio.to_thread(store.get, job_id)
-        for row in rows:
-            last_seq = row["seq"]
-            yield f"id: {last_seq}\nevent: row\ndata: {json.dumps(row)}\n\n".encode()
-        if job is not None and job.state != last_state:
-            last_state = job.state
-            yield f"event: state\ndata: {json.dumps(job.as_dict())}\n\n".encode()
-        if job is None or job.state in FINAL:
-            yield b"event: end\ndata: {}\n\n"
-            return
-        if await request.is_disconnected():
-            return
-        await asyncio.sleep(0.25)
-        idle += 0.25
-        if idle >= 10:
-            idle = 0.0
-            yield b": keep-alive\n\n"
-
-
-def _dumps(value: dict[str, Any]) -> bytes:
-    """JSON of a dict of numbers and numpy arrays: orjson writes arrays directly, each float in its shortest
-    round-trip form (what a reader parses back bit for bit)."""
-    ready = {
-        k: (v.tolist() if v.dtype.kind in "USO" else np.ascontiguousarray(v)) if isinstance(v, np.ndarray) else v
-        for k, v in value.items()
-    }
-    return orjson.dumps(ready, option=orjson.OPT_SERIALIZE_NUMPY)
-
-
 def _chunks(data: bytes) -> Iterator[bytes]:
     for i in range(0, len(data), CHUNK):
         yield data[i : i + CHUNK]
@@ -414,36 +369,3 @@ def _stream(data: bytes, media_type: str, filename: str | None = None) -> Stream
     if filename:
         headers["Content-Disposition"] = f'attachment; filename="{filename}"'
     return StreamingResponse(_chunks(data), media_type=media_type, headers=headers)
-
-
-def _gait_arrays(data) -> dict[str, np.ndarray]:
-    """A gait's arrays as plain (non-object) numpy arrays: what npz holds and ``np.load`` reads without pickle."""
-    arrays = {k: np.asarray(getattr(data, k)) for k in NODE_ARRAYS}
-    arrays["contact_names"] = np.array(data.contact_names, dtype=str)
-    arrays["contact_bodies"] = np.array(data.contact_bodies, dtype=str)
-    arrays["domains"] = np.array(data.domains, dtype=str)
-    for key in ("speed", "step_length", "step_duration"):
-        arrays[key] = np.asarray(float(getattr(data, key)))
-    return arrays
-
-
-def _gait_dict(name: str, data) -> dict[str, Any]:
-    return {
-        "name": name,
-        **_gait_arrays(data),
-        **{key: float(getattr(data, key)) for key in ("speed", "step_length", "step_duration")},
-        "converged": bool(data.converged),
-        "solver_status": data.solver_status,
-        "iterations": int(data.iterations),
-        "solve_time_s": float(data.solve_time_s),
-        "objective": float(data.objective),
-        "max_constraint_violation": float(data.max_constraint_violation),
-    }
-
-
-def _one_gait_h5(header: LibraryHeader, name: str, data) -> bytes:
-    """A library file holding this gait alone, written by the library writer (so it validates and reads back)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{name}.h5"
-        write_library(path, header, {name: data})
-        return path.read_bytes()

@@ -90,6 +90,7 @@ class Renders:
             try:
                 with os.fdopen(fd, "w", encoding="utf-8") as f:
                     f.write(html)
+                os.chmod(tmp, 0o644)  # mkstemp makes 0600
                 os.replace(tmp, path)
             except BaseException:
                 with contextlib.suppress(FileNotFoundError):
