@@ -211,6 +211,18 @@ def test_reference_equals_the_reader_api(http, served, interpolate):
     assert np.asarray(ref["contact"])[:, 0].all() and not np.asarray(ref["contact"])[:, 1].any()  # left stance
 
 
+def test_a_long_reference_is_streamed_and_still_exact(http, served):
+    lib = GaitLibrary.open(served / "rabbit_walk.h5")
+    params = {"speed": 0.7, "rate": 2000, "periods": 10, "interpolate": "true"}
+    with http.stream("GET", "/libraries/rabbit_walk/reference", params=params) as response:
+        chunks = list(response.iter_raw())
+    assert response.status_code == 200 and len(chunks) > 1
+    ref = json.loads(b"".join(chunks))
+    expected = _expected_reference(lib, 0.7, 2000, 10, True)
+    assert len(ref["t"]) == len(expected["t"]) > 7000
+    np.testing.assert_allclose(np.asarray(ref["outputs"]), expected["outputs"], rtol=0, atol=1e-12)
+
+
 def test_reference_of_a_running_library_has_flight(http, served):
     lib = GaitLibrary.open(served / "rabbit_run.h5")
     ref = http.get("/libraries/rabbit_run/reference", params={"speed": 1.5, "interpolate": "true"}).json()

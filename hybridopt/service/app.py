@@ -40,6 +40,7 @@ MAX_BODY_BYTES = 2 * MAX_YAML_BYTES  # a job request: the problem text and a few
 CHUNK = 64 * 1024
 STREAM_ABOVE = 2 * 2**20  # answers larger than this go out in chunks
 REFERENCE_CACHE = 512
+LOOP_SAMPLES = 2000  # references up to this many samples are made on the event loop, longer ones in a thread
 BEARER = HTTPBearer(auto_error=False)
 
 
@@ -260,7 +261,7 @@ def create_app(settings: Settings) -> FastAPI:
         """The reference sampled in time: q, v, τ, outputs, domain and contacts of the nearest gait, or of the gait
         interpolated between the neighbours (``interpolate=true``); equal to the reader API's numbers.
 
-        Served on the event loop (a millisecond of numpy and orjson: a thread hop would cost more than it frees);
+        Served on the event loop (a short burst of numpy and orjson, which a thread hop would only slow down);
         only reading a new or changed library file goes to a thread."""
         if not math.isfinite(speed):
             raise SamplingError(f"speed {speed}: expected a finite number (m/s)")
@@ -277,10 +278,15 @@ def create_app(settings: Settings) -> FastAPI:
         if body is not None:
             s.references.move_to_end(key)
         else:
-            ref = sample_reference(entry.library, speed, rate=rate, periods=periods, interpolate=interpolate)
-            if not interpolate:
-                del ref["speed"]
-            body = dumps({"library": entry.name, "sha256": entry.sha256, **ref})
+
+            def make() -> bytes:
+                ref = sample_reference(entry.library, speed, rate=rate, periods=periods, interpolate=interpolate)
+                if not interpolate:
+                    del ref["speed"]
+                return dumps({"library": entry.name, "sha256": entry.sha256, **ref})
+
+            samples = periods * rate * float(entry.library.nearest(speed).step_duration)
+            body = make() if samples <= LOOP_SAMPLES else await asyncio.to_thread(make)  # a long one: not on the loop
             s.references[key] = body
             while len(s.references) > REFERENCE_CACHE:
                 s.references.popitem(last=False)

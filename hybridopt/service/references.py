@@ -179,14 +179,3 @@ def sample_reference(
         "contact": contact,
         "contact_force": nodes["contact_wrench"][..., :3],
     }
-
-
-def jsonable(value: Any) -> Any:
-    """numpy arrays and scalars as lists and Python numbers (floats keep every bit: JSON's shortest repr)."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, dict):
-        return {k: jsonable(v) for k, v in value.items()}
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
