@@ -407,6 +407,18 @@ def test_off_loopback_needs_a_token(served, capsys):
     assert "--token" in capsys.readouterr().err
 
 
+def test_a_directory_is_served_once(server, served):
+    """A second server of the directory would take the first one's running jobs for a dead server's leftovers."""
+    done = subprocess.run(
+        [sys.executable, "-m", "hybridopt.cli", "serve", str(served), "--port", str(_free_port())],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 2 and "is served already" in done.stderr
+
+
 # ------------------------------------------------------------------------------------------------ client
 def test_client_has_the_reader_api(server, served, tmp_path):
     lib = GaitLibrary.open(served / "rabbit_walk.h5")

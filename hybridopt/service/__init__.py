@@ -4,13 +4,17 @@ the application for any ASGI server."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import ipaddress
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 from hybridopt.errors import HybridoptError
 
 DEFAULT_PORT = 8765
+LOCK_NAME = ".hybridopt-service.lock"
 
 
 class ServeError(HybridoptError, ValueError):
@@ -54,7 +58,28 @@ def serve(
     if not robots.is_dir():
         raise ServeError(f"{robots}: no such robots directory (give --robots DIR)")
     settings = Settings(root.resolve(), robots.resolve(), token, scheduler, workers, max_running, max_queued)
-    uvicorn.run(create_app(settings), host=host, port=port, log_level="info", timeout_graceful_shutdown=3)
+    with directory_lock(root):
+        uvicorn.run(create_app(settings), host=host, port=port, log_level="info", timeout_graceful_shutdown=3)
+
+
+@contextlib.contextmanager
+def directory_lock(root: Path) -> Iterator[None]:
+    """Hold ``DIR/.hybridopt-service.lock`` while serving: a second server of the same directory would take the
+    first one's running jobs for leftovers of a dead server, and remove them."""
+    fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            raise ServeError(
+                f"{root} is served already ({holder}); stop that server or serve another directory"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)
 
 
 def _default_robots() -> Path:
