@@ -16,12 +16,17 @@ the warm target is read as 5 s per gait of wall time.
 
     python benchmarks/solve.py [--problem robots/rabbit/walk.yaml] [--repeat 3] [--g1 | --no-g1] [--ipopt k=v ...]
                                [--g1-start-from library/g1_run.h5]
+
+``--engine`` measures the Dask engine instead (:mod:`benchmarks.engine`): the G1 library on 1 and 2 local workers
+against the forked two-chain solve it replaced (an older commit, run from a git worktree, paired in the same run), a
+fresh worker's first solve against its later ones, and a RABBIT 2-D sweep, from which it estimates larger sweeps.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -154,6 +159,12 @@ def main() -> None:
         metavar="LIB.h5",
         help="also re-solve the G1 library from this one (e.g. library/g1_run.h5), as solve --start-from does",
     )
+    parser.add_argument("--engine", action="store_true", help="the Dask engine's tables instead (benchmarks/engine.py)")
+    if "--engine" in sys.argv[1:]:
+        from engine import main as engine_main
+
+        engine_main([a for a in sys.argv[1:] if a != "--engine"])
+        return
     args = parser.parse_args()
     ipopt = dict(parse_option(o) for o in args.ipopt)
     runs = [run_once(Path(args.problem), ipopt) for _ in range(args.repeat)]

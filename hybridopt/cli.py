@@ -279,21 +279,21 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         required=True,
         metavar="KEY=START:STOP:STEP",
-        help="an axis of the grid (both ends included), or KEY=V1,V2,...; one must be speed; the first is the spine "
-        "the seeds lie on",
+        help="an axis of the grid (both ends included), or KEY=V1,V2,...; one must be speed",
     )
     sweep.add_argument("-o", "--output", required=True, help="output folder (absent, or an earlier sweep's)")
     sweep.add_argument(
         "--seed",
         action="append",
         metavar="KEY=VALUE,...",
-        help="a seed: the grid point nearest these values (other axes: their first value); repeatable",
+        help="a seed: the grid point nearest these values (an axis not named: its first value); repeatable",
     )
     sweep.add_argument(
         "--chains",
         type=_positive_int,
         default=1,
-        help="without --seed: this many seeds spread along the first axis, each walked outward (default 1)",
+        help="without --seed: this many seeds spread along the speed axis, at the middle of the others, each walked "
+        "outward (default 1)",
     )
     sweep.add_argument(
         "--allow-partial",

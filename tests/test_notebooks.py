@@ -52,12 +52,17 @@ def _images(nb: nbformat.NotebookNode) -> int:
 
 
 def test_continuation_sweep_notebook(kernel_specs):
-    # the walking problem at two speeds: a cold start and a warm start in about a second
-    params = 'PROBLEM = "robots/rabbit/walk.yaml"\nSPEEDS = [0.55, 0.65]'
+    # the walking problem at two speeds: a cold start and a warm start in about a second; a 3 x 2 sweep on two
+    # workers
+    params = (
+        'PROBLEM = "robots/rabbit/walk.yaml"\nSPEEDS = [0.55, 0.65]\n'
+        'GRID = {"speed": "0.35:0.55:0.1", "period": "0.4,0.45"}\nWORKERS = 2'
+    )
     nb = run_notebook(ROOT / "notebooks/continuation_sweep.ipynb", kernel_specs, params)
     text = _text(nb)
     assert text.count("Solve_Succeeded") == 2 and "2 gaits ['v0_550', 'v0_650']" in text
-    assert _images(nb) >= 4  # progress, solution family, library and gait figures
+    assert "6 of 6 gaits solved" in text and "'rabbit_walk_period0.4.h5', 'rabbit_walk_period0.45.h5'" in text
+    assert _images(nb) >= 5  # progress, solution family, library and gait figures, the sweep's heat maps
 
 
 def test_g1_library_notebook(kernel_specs):

@@ -85,6 +85,7 @@ def test_seeds_spread_along_the_first_axis_cut_the_critical_path():
     assert spread_seeds((12,), 3) == [(1,), (5,), (9,)]
     assert critical_path(one) == 7 and critical_path(three) == 3
     assert sum(t.parent is None for t in three) == 3
+    assert spread_seeds((4, 12), 2, along=1) == [(1, 2), (1, 8)]  # the other axes at their middle
 
 
 @pytest.mark.parametrize(
@@ -123,6 +124,15 @@ def test_a_variant_is_the_problem_file_with_its_keys_set():
 
 
 # ------------------------------------------------------------------------------------------------ execution
+def test_a_sweep_walks_speed_chains_off_a_spine_across_the_other_axes(serial):
+    """Whatever the order of --grid, each period is a speed chain of its own (one problem per chain)."""
+    for entry in serial.points.values():
+        if entry.parent is not None and serial.points[entry.parent].values["speed"] == entry.values["speed"]:
+            assert entry.values["speed"] == 0.45  # a step across periods: only at the seed's speed
+    assert [a.key for a in serial.axes] == ["period", "speed"]
+    assert serial.critical_path == 3
+
+
 def test_a_cluster_gives_the_gaits_of_this_process_bit_for_bit(client, serial):
     result = run_sweep(client, WALK, GRID, [(1, 0)], log=None)
     _same_gaits(result, serial)
@@ -170,7 +180,7 @@ def _await_workers(client, n: int) -> None:
 
 def test_a_worker_killed_mid_solve_costs_its_task_one_retry_elsewhere(client, serial):
     _await_workers(client, 2)
-    killer = _Killer(client, "speed=0.45 period=0.4 ", times=1)  # the seed: every other gait waits for it
+    killer = _Killer(client, "period=0.4 speed=0.45 ", times=1)  # the seed: every other gait waits for it
     killer.start()
     try:
         result = run_sweep(client, WALK, GRID, [(1, 0)], log=None)
@@ -216,7 +226,7 @@ def test_the_command_writes_a_verified_folder_and_replaces_only_a_sweep(tmp_path
     argv = ["sweep", str(WALK), "--grid", "speed=0.35:0.55:0.1", "--grid", "period=0.4,0.5", "-o", str(out)]
     assert main([*argv, "--workers", "2"]) == 0
     printed = capsys.readouterr().out
-    assert "6 gaits on a grid 3 x 2 (speed, period), 1 seed(s), critical path 3 solves" in printed
+    assert "6 gaits on a grid 2 x 3 (period, speed), 1 seed(s), critical path 3 solves" in printed
     assert re.search(r"^period=0\.5 +0\.550 Solve_Succeeded", printed, re.MULTILINE)
     files = ["rabbit_walk_period0.4.h5", "rabbit_walk_period0.5.h5", "sweep.json"]
     assert sorted(p.name for p in out.iterdir()) == files
@@ -242,7 +252,7 @@ def test_a_failed_gait_writes_nothing_unless_partial(tmp_path: Path, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "2 of 4 gaits failed, so no sweep was written" in err
-    assert "speed=0.35 solver.ipopt.max_wall_time=0.0001: IPOPT: Maximum_WallTime_Exceeded" in err
+    assert "solver.ipopt.max_wall_time=0.0001 speed=0.35: IPOPT: Maximum_WallTime_Exceeded" in err
     assert list(tmp_path.iterdir()) == []
     assert main([*argv, "--allow-partial"]) == 1
     assert sorted(p.name for p in out.iterdir()) == ["rabbit_walk_solver-ipopt-max_wall_time100.h5", "sweep.json"]

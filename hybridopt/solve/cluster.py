@@ -39,8 +39,9 @@ if TYPE_CHECKING:
 
 # the environment of a local cluster's worker processes: every BLAS a solve may load on one thread
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-# built problems a worker keeps: a long-lived cluster given other problems does not grow without bound
-PROBLEMS_KEPT = 2
+# built problems a worker keeps: enough for the problems of a sweep that meet on one worker, while a long-lived
+# cluster given other problems does not grow without bound
+PROBLEMS_KEPT = 8
 # how often a task may lose its worker before it is marked failed: once is a crash or a lost machine, retried on
 # another worker; twice is the task's own doing (a solve that kills its process), and retrying it again costs a
 # worker each time

@@ -99,13 +99,21 @@ def parse_seed(text: str, axes: list[Axis]) -> Point:
     return tuple(int(np.argmin(np.abs(np.array(a.values) - wanted[a.key]))) if a.key in wanted else 0 for a in axes)
 
 
-def spread_seeds(shape: Point, chains: int) -> list[Point]:
-    """``chains`` seeds at the middles of equal segments of the first axis, at the first value of every other."""
+def spread_seeds(shape: Point, chains: int, along: int = 0) -> list[Point]:
+    """``chains`` seeds at the middles of equal segments of axis ``along``, at the middle of every other axis."""
     if chains < 1:
         raise GridError(f"--chains {chains}: at least one")
-    chains = min(chains, shape[0])
-    bounds = np.linspace(0, shape[0], chains + 1)
-    return [(int((lo + hi - 1) // 2),) + (0,) * (len(shape) - 1) for lo, hi in itertools.pairwise(bounds)]
+    chains = min(chains, shape[along])
+    bounds = np.linspace(0, shape[along], chains + 1)
+    middle = [(n - 1) // 2 for n in shape]
+    return [(*middle[:along], int((lo + hi - 1) // 2), *middle[along + 1 :]) for lo, hi in itertools.pairwise(bounds)]
+
+
+def speed_last(axes: list[Axis]) -> list[int]:
+    """The order a sweep walks its axes in: the others, then speed. The spine then crosses the other axes at the
+    seed's speed, and each of their values is a speed chain of its own: one problem per chain, which the worker
+    that runs it builds once."""
+    return [k for k, a in enumerate(axes) if a.key != SPEED] + [k for k, a in enumerate(axes) if a.key == SPEED]
 
 
 @dataclass(frozen=True)

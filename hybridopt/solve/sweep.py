@@ -36,7 +36,17 @@ from hybridopt.gaitlib import GaitData, write_library
 from hybridopt.model.robot import load_robot
 from hybridopt.solve.cluster import ProblemSpec, task_failure, worker_problem
 from hybridopt.solve.continuation import HEADER, GaitStep, gait_name
-from hybridopt.solve.grid import SPEED, Axis, GridError, GridTask, Point, check_axes, critical_path, grid_graph
+from hybridopt.solve.grid import (
+    SPEED,
+    Axis,
+    GridError,
+    GridTask,
+    Point,
+    check_axes,
+    critical_path,
+    grid_graph,
+    speed_last,
+)
 from hybridopt.yamlio import load_yaml_mapping
 
 if TYPE_CHECKING:
@@ -164,6 +174,9 @@ def run_sweep(
     log = sys.stdout if log == "stdout" else log
     began = time.perf_counter()
     check_axes(axes)
+    order = speed_last(axes)
+    axes = [axes[k] for k in order]
+    seeds = [tuple(seed[k] for k in order) for seed in seeds]
     path = Path(problem).resolve()
     shape = tuple(len(a.values) for a in axes)
     tasks = grid_graph(shape, seeds)
@@ -454,7 +467,8 @@ def solve_sweep(
     log: TextIO | str | None = "stdout",
 ) -> SweepResult:
     """The `hybridopt sweep` job: check the output, solve the grid on the engine (a local cluster, or the one at
-    ``scheduler``), write the folder. ``seeds`` (grid points) or else ``chains`` seeds spread along the first axis."""
+    ``scheduler``), write the folder. ``seeds`` (grid points) or else ``chains`` seeds spread along the speed axis
+    (at the middle of the others)."""
     from hybridopt.solve.cluster import engine
     from hybridopt.solve.grid import spread_seeds
 
@@ -462,7 +476,7 @@ def solve_sweep(
     check_output(out)
     check_axes(axes)
     shape = tuple(len(a.values) for a in axes)
-    seeds = list(seeds) if seeds else spread_seeds(shape, chains)
+    seeds = list(seeds) if seeds else spread_seeds(shape, chains, along=[a.key for a in axes].index(SPEED))
     with engine(scheduler, n_workers) as client:
         result = run_sweep(client, problem, axes, seeds, log)
     write_sweep(result, out, allow_partial)
