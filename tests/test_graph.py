@@ -126,7 +126,8 @@ def test_a_failure_names_its_speed(client):
 
 
 def test_scheduler_address_solves_on_a_separately_started_cluster(tmp_path: Path, capsys):
-    """`dask scheduler` and `dask worker` started on loopback (as the README shows), then `solve --scheduler`."""
+    """`dask scheduler` and `dask worker` started on loopback (as the README shows), then `solve --scheduler` and
+    `sweep --scheduler`."""
     scheduler_file = tmp_path / "scheduler.json"
     dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
     scheduler = subprocess.Popen(
@@ -151,6 +152,11 @@ def test_scheduler_address_solves_on_a_separately_started_cluster(tmp_path: Path
         assert code == 0, capsys.readouterr().err
         assert GaitLibrary.open(out).names == ["v0_450", "v0_550"]
         assert "0.550 Solve_Succeeded" in capsys.readouterr().out
+        sweep = tmp_path / "sweep"
+        code = main(["sweep", str(WALK), "--grid", "speed=0.45,0.55", "-o", str(sweep), "--scheduler", address])
+        assert code == 0, capsys.readouterr().err
+        assert GaitLibrary.open(sweep / "rabbit_walk.h5").names == ["v0_450", "v0_550"]
+        assert "1 worker(s)" in capsys.readouterr().out
     finally:
         for process in (worker, scheduler):
             if process is not None:
