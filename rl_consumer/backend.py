@@ -140,8 +140,12 @@ def assemble_state(raw: RawState, layout: SensorLayout) -> SimState:
 
 
 class PhysicsBackend(Protocol):
+    """What the env asks of a physics engine. The env never looks inside a :class:`RawState`: it hands the one
+    :meth:`raw` returns to :meth:`assemble` (pure torch, traced into the env's compiled step), so sensor columns,
+    dtypes and the engine's buffers stay the backend's business."""
+
     num_envs: int
-    layout: SensorLayout
+    decimation: int
 
     def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None: ...
 
@@ -150,11 +154,89 @@ class PhysicsBackend(Protocol):
 
     def raw(self) -> RawState: ...
 
+    def assemble(self, raw: RawState) -> SimState:
+        """The SimState of a raw read-out, in torch only (float64, on the env's device)."""
+
     def state(self) -> SimState: ...
 
     def set_params(self, env_ids: np.ndarray, params: PhysicsParams) -> None: ...
 
     def add_base_velocity(self, env_ids: np.ndarray, dv: np.ndarray) -> None: ...
+
+    def close(self) -> None: ...
+
+
+BACKENDS = ("cpu", "warp")
+
+
+def make_backend(
+    kind: str,
+    model: mujoco.MjModel,
+    num_envs: int,
+    decimation: int,
+    torso_body: int,
+    randomized: bool = True,
+    num_threads: int = 0,
+    max_speed: float = 1e3,
+    device: str = "cpu",
+) -> PhysicsBackend:
+    """The backend `kind` names: "cpu" (C MuJoCo's batch, `num_threads`) or "warp" (mujoco-warp on warp's
+    `device`, an optional extra imported only here, so the CPU path never needs it)."""
+    if kind == "cpu":
+        return MujocoCpuBackend(model, num_envs, decimation, torso_body, randomized, num_threads, max_speed)
+    if kind == "warp":
+        from rl_consumer.warp_backend import MujocoWarpBackend
+
+        return MujocoWarpBackend(model, num_envs, decimation, torso_body, randomized, max_speed, device)
+    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, not {kind!r}")
+
+
+class ParamTargets:
+    """Where :class:`PhysicsParams` go in a model's fields, and the nominal values they scale: shared by the
+    backends so that one draw means the same physics in each (floor and feet take the contact parameters together,
+    since MuJoCo mixes a pair's)."""
+
+    def __init__(self, model: mujoco.MjModel, torso_body: int) -> None:
+        self.torso_body = torso_body
+        feet = [int(model.sensor(f"foot{i}").objid[0]) for i in range(2)]
+        self.contact_geoms = np.flatnonzero((model.geom_bodyid == 0) | np.isin(model.geom_bodyid, feet))
+        self.dofs = np.array([model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in range(model.nu)])
+        self.gain = model.actuator_gainprm[:, 0].copy()
+        self.kd = -model.actuator_biasprm[:, 2].copy()
+        self.ipos = model.body_ipos[torso_body].copy()
+        self.mass = float(model.body_mass[torso_body])
+        self.armature = model.dof_armature[self.dofs].copy()
+
+    def values(self, params: PhysicsParams) -> dict[str, np.ndarray]:
+        """The new values of the randomized entries, rows aligned with `params`' (float64)."""
+        kp = self.gain * params.kp_scale
+        return {
+            "kp": kp,
+            "bias_kp": -kp,
+            "bias_kd": -self.kd * params.kd_scale,
+            "ipos": self.ipos + params.torso_com_offset,
+            "mass": np.maximum(0.1, self.mass + params.torso_added_mass),
+            "solref": np.broadcast_to(params.contact_solref[:, None], (len(kp), len(self.contact_geoms), 2)),
+            "friction": np.broadcast_to(params.ground_friction[:, None], (len(kp), len(self.contact_geoms))),
+            "frictionloss": params.joint_friction,
+            "armature": self.armature * params.armature_scale,
+        }
+
+    def write(self, fields: dict, ids, params: PhysicsParams, convert=lambda a: a) -> None:
+        """Write `params` into rows `ids` of the per-environment model `fields` (numpy arrays or torch tensors:
+        `convert` turns a numpy value into what the field takes)."""
+        v = {k: convert(np.ascontiguousarray(a)) for k, a in self.values(params).items()}
+        rows = ids[:, None]
+        geoms, dofs = convert(self.contact_geoms)[None], convert(self.dofs)[None]
+        fields["actuator_gainprm"][ids, :, 0] = v["kp"]
+        fields["actuator_biasprm"][ids, :, 1] = v["bias_kp"]
+        fields["actuator_biasprm"][ids, :, 2] = v["bias_kd"]
+        fields["body_ipos"][ids, self.torso_body] = v["ipos"]
+        fields["body_mass"][ids, self.torso_body] = v["mass"]
+        fields["geom_solref"][rows, geoms] = v["solref"]
+        fields["geom_friction"][rows, geoms, 0] = v["friction"]
+        fields["dof_frictionloss"][rows, dofs] = v["frictionloss"]
+        fields["dof_armature"][rows, dofs] = v["armature"]
 
 
 def add_state_sensors(spec: mujoco.MjSpec, root_body: str, feet: tuple[str, str], floor: str = "floor") -> None:
@@ -207,18 +289,8 @@ class MujocoCpuBackend:
         self.batch = Batch(model, num_envs, nthread=num_threads, persistent=True)
         self.randomized = randomized
         self.params = {name: self.batch.expand(name) for name in self.RANDOMIZED_FIELDS} if randomized else {}
-        self.torso_body = torso_body
         self.layout = SensorLayout.of(model, max_speed)
-        feet = [int(model.sensor(f"foot{i}").objid[0]) for i in range(2)]
-        self._contact_geoms = np.flatnonzero((model.geom_bodyid == 0) | np.isin(model.geom_bodyid, feet))
-        self._nominal = {  # floor and feet: contact parameters are randomized together (MuJoCo mixes a pair's)
-            "gain": model.actuator_gainprm[:, 0].copy(),
-            "kd": -model.actuator_biasprm[:, 2].copy(),
-            "ipos": model.body_ipos[torso_body].copy(),
-            "mass": float(model.body_mass[torso_body]),
-            "armature": model.dof_armature.copy(),
-        }
-        self._dofs = np.array([model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in range(model.nu)])
+        self.targets = ParamTargets(model, torso_body)
         b = self.batch
         # state fields are live views of the batch's state rows (a write is the state of the next call), outputs
         # are refreshed by every call on a simulation: bound once, read in place
@@ -255,10 +327,13 @@ class MujocoCpuBackend:
     def raw(self) -> RawState:
         return self._raw
 
+    def assemble(self, raw: RawState) -> SimState:
+        return assemble_state(raw, self.layout)
+
     def state(self) -> SimState:
-        """:func:`assemble_state` of :meth:`raw`, once per step, reset or push."""
+        """:meth:`assemble` of :meth:`raw`, once per step, reset or push."""
         if self._state is None:
-            self._state = assemble_state(self._raw, self.layout)
+            self._state = self.assemble(self._raw)
         return self._state
 
     def set_params(self, env_ids: np.ndarray, params: PhysicsParams) -> None:
@@ -267,17 +342,7 @@ class MujocoCpuBackend:
         ids = np.asarray(env_ids, dtype=np.int64)
         if not len(ids):
             return
-        p, nominal, cols = self.params, self._nominal, ids[:, None]
-        kp = nominal["gain"] * params.kp_scale
-        p["actuator_gainprm"][ids, :, 0] = kp
-        p["actuator_biasprm"][ids, :, 1] = -kp
-        p["actuator_biasprm"][ids, :, 2] = -nominal["kd"] * params.kd_scale
-        p["body_ipos"][ids, self.torso_body] = nominal["ipos"] + params.torso_com_offset
-        p["body_mass"][ids, self.torso_body] = np.maximum(0.1, nominal["mass"] + params.torso_added_mass)
-        p["geom_solref"][cols, self._contact_geoms] = params.contact_solref[:, None]
-        p["geom_friction"][cols, self._contact_geoms, 0] = params.ground_friction[:, None]
-        p["dof_frictionloss"][cols, self._dofs] = params.joint_friction
-        p["dof_armature"][cols, self._dofs] = nominal["armature"][self._dofs] * params.armature_scale
+        self.targets.write(self.params, ids, params)
         self.batch.set_const(ids)  # mass, armature and gains enter the model's derived constants
 
     def add_base_velocity(self, env_ids: np.ndarray, dv: np.ndarray) -> None:

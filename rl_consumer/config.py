@@ -30,6 +30,9 @@ class SimConfig:
     # per step at 64 envs against ~2.5 ms eager; the first env of a shape and config compiles for ~40 s per graph
     # (~2 s once the compiled library is in the cache)
     compile: bool = True
+    # ours: the physics engine, "cpu" (C MuJoCo's batch) or "warp" (mujoco-warp on EnvConfig.device; the extra
+    # ".[warp]")
+    backend: str = "cpu"
 
     @property
     def policy_dt(self) -> float:

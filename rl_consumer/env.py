@@ -20,7 +20,7 @@ from tensordict import TensorDict
 from rl_consumer import g1
 from rl_consumer import observations as obs_terms
 from rl_consumer.aot import CompiledStep
-from rl_consumer.backend import MujocoCpuBackend, PhysicsBackend, RawState, SimState, assemble_state
+from rl_consumer.backend import PhysicsBackend, RawState, SimState, make_backend
 from rl_consumer.clf import build_clf, clf_value_blocks, errors
 from rl_consumer.commands import Commands, resample, straight_running
 from rl_consumer.config import EnvConfig
@@ -82,7 +82,8 @@ class G1RunEnv(VecEnv):
         self.max_episode_length = round(cfg.sim.episode_length_s / self.dt)
         if abs(t.model.opt.timestep - cfg.sim.physics_dt) > 1e-12:
             t.model.opt.timestep = cfg.sim.physics_dt
-        self.backend = backend or MujocoCpuBackend(
+        self.backend = backend or make_backend(
+            cfg.sim.backend,
             t.model,
             cfg.num_envs,
             cfg.sim.decimation,
@@ -90,6 +91,7 @@ class G1RunEnv(VecEnv):
             randomized=cfg.randomization.enabled,
             num_threads=cfg.sim.num_threads,
             max_speed=cfg.terminations.max_speed,
+            device=cfg.device,
         )
         self.layout = OutputLayout.build(t)
         self.foot_sites = torch.tensor(t.foot_sites)
@@ -220,7 +222,7 @@ class G1RunEnv(VecEnv):
         time_outs, log, actor and critic observation)."""
         self.action = actions.to(F64, copy=True)  # resets zero rows of it: never the caller's tensor
         self._episode_length += 1
-        state = assemble_state(raw, self.backend.layout)
+        state = self.backend.assemble(raw)
         self._steer(state)
         latch = self._advance_clock()
         self.tracking = self._track(state, latch)
@@ -250,7 +252,7 @@ class G1RunEnv(VecEnv):
         """Tracking (kept as `self.tracking`) and observations of every env after some were reset (`latch`: those
         that take a new stance frame); the others' inputs are unchanged, so are their results (the same noise
         draws included)."""
-        state = assemble_state(raw, self.backend.layout)
+        state = self.backend.assemble(raw)
         self.tracking = self._track(state, latch)
         critic = self._observation(state)
         return self._noisy(critic, noise), critic
