@@ -14,12 +14,13 @@ import time
 from pathlib import Path
 
 import torch
-from rsl_rl.runners import OnPolicyRunner
 
 from hybridopt.client import LibraryClient, LibraryClientError, is_url
 from rl_consumer.arguments import check_train_arguments, fail
+from rl_consumer.backend import BACKENDS
 from rl_consumer.checkpoint import CheckpointError, apply_checkpoint, load_checkpoint
 from rl_consumer.config import DEFAULT_LIBRARY, RECIPES, TrainConfig, apply_recipe, load_run_config, to_dict
+from rl_consumer.distributed import DistributedRunner, global_rank, rank_device, world_size
 from rl_consumer.env import G1RunEnv
 from rl_consumer.policy_init import zero_output_layer
 
@@ -42,7 +43,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "checkpoint's weights, optimizer, normalizer and iteration; --iterations more")  # fmt: skip
     p.add_argument("--save-interval", type=int, default=d.save_interval)
     p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per CPU core)")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu or cuda:K (under torchrun: each rank its cuda:LOCAL_RANK)")
+    p.add_argument("--backend", default="cpu", choices=BACKENDS,
+                   help='physics: C MuJoCo (CPU), or mujoco-warp on --device (pip install -e ".[warp]")')  # fmt: skip
     p.add_argument("--no-clf-decay", action="store_true", help="tracking-only reward (the paper's ablation)")
     p.add_argument("--no-randomization", action="store_true")
     p.add_argument("--no-compile", action="store_true", help="run the env's tensor work eagerly (not compiled)")
@@ -76,7 +79,8 @@ def make_config(args: argparse.Namespace) -> TrainConfig:
     if args.num_envs is not None:
         cfg.env.num_envs = args.num_envs
     cfg.env.seed = args.seed
-    cfg.env.device = args.device
+    cfg.env.device = rank_device(args.device)
+    cfg.env.sim.backend = args.backend
     cfg.env.sim.num_threads = args.threads
     cfg.env.rewards.clf_decay = not args.no_clf_decay
     cfg.env.randomization.enabled = not args.no_randomization
@@ -127,20 +131,27 @@ def train(cfg: TrainConfig, resume: str | None = None, log_dir: Path | None = No
         torch.set_num_threads(1)  # the default thread count made an MLP update 35x slower on 2 cores
     torch.manual_seed(cfg.env.seed)
     state = load_checkpoint(resume, map_location=cfg.env.device) if resume else None
-    env = G1RunEnv(cfg.env)
+    # under torchrun every rank simulates its own environments (their own draws: the seed plus the rank) and rank 0
+    # alone writes the run directory
+    rank = global_rank()
+    env_cfg = dataclasses.replace(cfg.env, seed=cfg.env.seed + rank) if rank else cfg.env
+    env = G1RunEnv(env_cfg)
     try:
         log_dir = Path(log_dir or run_dir(cfg))
-        log_dir.mkdir(parents=True, exist_ok=True)
-        (log_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
-        runner = OnPolicyRunner(env, cfg.rsl_rl(), log_dir=str(log_dir), device=cfg.env.device)
+        if rank == 0:
+            log_dir.mkdir(parents=True, exist_ok=True)
+            (log_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
+        runner = DistributedRunner(env, cfg.rsl_rl(), log_dir=str(log_dir) if rank == 0 else None,
+                                   device=cfg.env.device)  # fmt: skip
         if cfg.policy.zero_output:
             zero_output_layer(runner.alg.actor)
         if state is not None:
             apply_checkpoint(runner, state)
             print(f"resumed from {resume} (iteration {runner.current_learning_iteration})")
+        ranks = f" x {world_size()} ranks" if world_size() > 1 else ""
         print(
-            f"training {cfg.iterations} iterations x {cfg.num_steps_per_env} steps x {cfg.env.num_envs} envs "
-            f"on {cfg.env.library} -> {log_dir}",
+            f"training {cfg.iterations} iterations x {cfg.num_steps_per_env} steps x {cfg.env.num_envs} envs{ranks} "
+            f"({cfg.env.sim.backend} physics, {cfg.env.device}) on {cfg.env.library} -> {log_dir}",
             flush=True,
         )
         runner.learn(num_learning_iterations=cfg.iterations, init_at_random_ep_len=True)
