@@ -18,6 +18,9 @@ other environments' next read must still see (their contact forces and actuator 
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Callable, Iterator
+
 import mujoco
 import numpy as np
 import torch
@@ -90,6 +93,7 @@ class MujocoWarpBackend:
         self._raw = _pinned_like(live) if self._host else live
         self._live = live
         self._graphs: dict[str, object] = {}
+        self._seen: set[str] = set()
         self._state: SimState | None = None
 
     # ------------------------------------------------------------------------------------------ interface
@@ -101,7 +105,8 @@ class MujocoWarpBackend:
         self._mask[ids] = True
         keep = ~self._mask
         sensors, force = self._sensors.clone(), self._force.clone()
-        mjw.reset_data(self.m, self.d, reset=self._reset_mask)
+        with self._engine():
+            mjw.reset_data(self.m, self.d, reset=self._reset_mask)
         self._qpos[ids] = self._tensor(qpos)
         self._qvel[ids] = self._tensor(qvel)
         self._ctrl[ids] = self._tensor(np.asarray(qpos)[:, 7:])  # hold the reset pose until the first action
@@ -141,7 +146,8 @@ class MujocoWarpBackend:
             return
         self.targets.write(self.params, ids, params, self._convert)
         # mass, armature and gains enter the derived constants; computed for every world, the others' unchanged
-        mjw.set_const(self.m, self.d)
+        with self._engine():
+            mjw.set_const(self.m, self.d)
 
     def add_base_velocity(self, env_ids: np.ndarray, dv: np.ndarray) -> None:
         ids = self._ids(env_ids)
@@ -150,7 +156,8 @@ class MujocoWarpBackend:
         self._qvel[ids, 0:3] += self._tensor(dv)
         # kinematic sensors of the pushed state; the others' are recomputed at their unchanged state, and contact
         # sensors and actuator forces (stages not run here) stay the last solve's
-        mjw.step1(self.m, self.d)
+        with self._engine():
+            mjw.step1(self.m, self.d)
         self._read()
 
     def get_data(self, env: int) -> mujoco.MjData:
@@ -183,24 +190,31 @@ class MujocoWarpBackend:
     def _forward(self) -> None:
         mjw.forward(self.m, self.d)
 
-    def _launch(self, name: str, work) -> None:
+    @contextlib.contextmanager
+    def _engine(self) -> Iterator[None]:
+        """Warp work on this backend's device (warp launches on its current device), ordered after the torch writes
+        into its arrays before it and before the torch reads after it: torch and warp keep streams of their own."""
+        with wp.ScopedDevice(self.device):
+            if self.device.is_cuda:
+                torch.cuda.current_stream(self.torch_device).synchronize()
+            yield
+            if self.device.is_cuda:
+                wp.synchronize_device(self.device)
+
+    def _launch(self, name: str, work: Callable[[], None]) -> None:
         """Run `work` (warp launches only): replayed as a CUDA graph on a GPU, captured at its second call (the
         first loads and compiles its kernels, which a capture cannot); directly on the CPU."""
-        if not self.device.is_cuda:
-            work()
-            return
-        graph = self._graphs.get(name)
-        if graph is not None:
-            wp.capture_launch(graph)
-            return
-        with wp.ScopedDevice(self.device):
-            if name in self._graphs.get("_seen", ()):
+        with self._engine():
+            graph = self._graphs.get(name)
+            if graph is not None:
+                wp.capture_launch(graph)
+            elif self.device.is_cuda and name in self._seen:
                 with wp.ScopedCapture() as capture:
                     work()
                 self._graphs[name] = capture.graph
                 wp.capture_launch(capture.graph)
             else:
-                self._graphs.setdefault("_seen", set()).add(name)
+                self._seen.add(name)
                 work()
 
     def _read(self) -> None:
