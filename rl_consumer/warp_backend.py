@@ -77,13 +77,16 @@ class MujocoWarpBackend:
             self.m = mjw.put_model(model, batch_sizes=batch)
             self.d = mjw.make_data(model, nworld=num_envs, nconmax=nconmax, njmax=njmax)
             self._reset_mask = wp.zeros(num_envs, dtype=bool)
-        self.m.opt.warn_overflow = 0  # an overflowing world is caught as any other divergence: not printed per step
+        # a world that outgrows its constraint rows is flagged unstable (and reset), not printed about every step
+        self.m.opt.warn_overflow = 0
+        self._njmax = njmax
         self.layout = _to(SensorLayout.of(model, max_speed), self.torch_device)
         self.targets = ParamTargets(model, torso_body)
         v = wp.to_torch
         d = self.d
         self._qpos, self._qvel, self._ctrl = v(d.qpos), v(d.qvel), v(d.ctrl)
         self._sensors, self._force, self._qacc = v(d.sensordata), v(d.actuator_force), v(d.qacc)
+        self._nefc = v(d.nefc)
         self._mask = v(self._reset_mask)
         self.params = {name: v(getattr(self.m, name)) for name in self.RANDOMIZED_FIELDS} if randomized else {}
         self._flagged = torch.zeros(num_envs, dtype=torch.bool, device=self.torch_device)
@@ -92,6 +95,8 @@ class MujocoWarpBackend:
         live = RawState(self._qpos, self._qvel, self._sensors, self._force, self._flagged)
         self._raw = _pinned_like(live) if self._host else live
         self._live = live
+        # the sensor columns on the device of the tensors the env assembles
+        self._read_layout = _to(self.layout, torch.device("cpu")) if self._host else self.layout
         self._graphs: dict[str, object] = {}
         self._seen: set[str] = set()
         self._state: SimState | None = None
@@ -120,6 +125,7 @@ class MujocoWarpBackend:
         self._ctrl.copy_(self._tensor(ctrl))
         self._launch("step", self._step)
         torch.logical_not(torch.isfinite(self._qacc).all(dim=1), out=self._flagged)
+        self._flagged |= self._nefc >= self._njmax  # rows were dropped: its solve is not the model's
         self._read()
 
     def raw(self) -> RawState:
@@ -130,7 +136,7 @@ class MujocoWarpBackend:
         f64 = torch.float64
         wide = RawState(raw.qpos.to(f64), raw.qvel.to(f64), raw.sensors.to(f64), raw.actuator_force.to(f64),
                         raw.flagged)  # fmt: skip
-        return assemble_state(wide, self._env_layout)
+        return assemble_state(wide, self._read_layout)
 
     def state(self) -> SimState:
         """:meth:`assemble` of :meth:`raw`, once per step, reset or push."""
@@ -171,17 +177,6 @@ class MujocoWarpBackend:
         self._graphs.clear()
 
     # ------------------------------------------------------------------------------------------ internals
-    @property
-    def _env_layout(self) -> SensorLayout:
-        """The sensor columns on the device of the tensors the env assembles (the host's, on a GPU)."""
-        return self._host_layout if self._host else self.layout
-
-    @property
-    def _host_layout(self) -> SensorLayout:
-        if not hasattr(self, "_cpu_layout"):
-            self._cpu_layout = _to(self.layout, torch.device("cpu"))
-        return self._cpu_layout
-
     def _step(self) -> None:
         for _ in range(self.decimation):
             mjw.step(self.m, self.d)
