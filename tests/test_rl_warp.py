@@ -36,11 +36,10 @@ REWARD_TOL = 1e-4  # per step, where the joints agree to JOINT_TOL (a step's rew
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Per step, for both backends: joint positions, rewards, dones, time-outs (100 policy steps, 8 envs)."""
-    os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")  # warp's CPU device, even on a machine with a GPU
     library = str(cached_synthetic_library(tmp_path_factory.getbasetemp()))
     envs = []
     for backend in ("cpu", "warp"):
-        cfg = EnvConfig(num_envs=N, library=library, seed=3)
+        cfg = EnvConfig(num_envs=N, library=library, seed=3)  # device "cpu": warp's CPU device, GPU or not
         cfg.sim.num_threads, cfg.sim.compile, cfg.sim.backend = 1, False, backend
         envs.append(G1RunEnv(cfg))
     gen = torch.Generator().manual_seed(0)
