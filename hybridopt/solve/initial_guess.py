@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from hybridopt.bezier import bezier_fit
-from hybridopt.config import ProblemConfig, TouchdownSpec
+from hybridopt.config import ProblemConfig, SelfCollisionSpec, TouchdownSpec
 from hybridopt.hybrid import plastic_impact_velocity
 from hybridopt.solve.mesh import resample, with_intervals
 from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -225,8 +225,15 @@ def relaxed_config(config: ProblemConfig, period: float | None = None) -> Proble
     at all: with a free period the relaxed NLP has no period row (one row, even an inactive one, changes the
     rounding of a start that hard problems are sensitive to). Without the touchdown bounds: like the curves they
     shape a motion the stage has yet to find, and the full G1 problem started from a stage that had them did not
-    converge in its iteration cap."""
-    return dataclasses.replace(config, period="free" if period is None else period, touchdown=TouchdownSpec())
+    converge in its iteration cap. Without the self_collision rows either: the spheres, larger than the meshes,
+    push the stage's arms away from a motion the full problem then has to find its way back to (README,
+    "Self-collision and URDF checks")."""
+    return dataclasses.replace(
+        config,
+        period="free" if period is None else period,
+        touchdown=TouchdownSpec(),
+        self_collision=SelfCollisionSpec(),
+    )
 
 
 def relaxed_solution(

@@ -343,7 +343,10 @@ class GaitTranscription:
                     except LinkGeometryError as exc:
                         raise ConfigError(self.config.file, f"self_collision.pairs[{i}]", exc.args[0]) from None
         q = ca.SX.sym("q", robot.nq)
-        kin = sym.kinematics(q)
+        # the distance between two links of one robot does not depend on where its base is: with a free-flyer
+        # placed at the origin the rows depend on the joints alone, which keeps the base's seven coordinates out
+        # of every row's Jacobian
+        kin = sym.kinematics(ca.vertcat(ca.DM([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]), q[7:]) if robot.free_flyer else q)
         world = {
             link: [sym.frame_placement(kin, link).act_point(ca.DM(c)) for c in s.centers] for link, s in spheres.items()
         }
