@@ -136,12 +136,16 @@ def evaluate_episodes(
     randomize: bool,
     push: float,
     record_to: str | Path | None = None,
+    library: str | None = None,
 ) -> tuple[Path, list[EpisodeMetrics]]:
-    """``--eval``: every episode in parallel, recorded at the physics rate; one row of metrics per episode."""
+    """``--eval``: every episode in parallel, recorded at the physics rate; one row of metrics per episode. With
+    ``library``, on that gait library instead of the one in the run's config.json."""
     torch.set_num_threads(1)
     checkpoint = latest_checkpoint(path)
     cfg = load_train_config(checkpoint)
     state = load_checkpoint(checkpoint)
+    if library:
+        cfg.env.library = library
     check_speeds(check_library(cfg.env.library), speeds)
     env = G1RunEnv(eval_env_config(cfg, speeds, episodes, seconds, randomize, push))
     try:
@@ -181,12 +185,15 @@ def main(argv: list[str] | None = None) -> None:
             fail("play.py", "--episodes-per-speed must be at least 1 and --seconds > 0")
         try:
             randomize = not a.no_randomization
-            checkpoint, metrics = evaluate_episodes(a.path, speeds, episodes, seconds, randomize, a.push, a.record)
+            checkpoint, metrics = evaluate_episodes(
+                a.path, speeds, episodes, seconds, randomize, a.push, a.record, a.library
+            )
         except (CheckpointError, GaitLibraryError, FileNotFoundError, ValueError) as e:
             fail("play.py", str(e))
         physics = "nominal physics" if a.no_randomization else "randomized physics"
         pushes = f", ±{a.push:g} m/s pushes" if a.push else ""
-        print(f"{checkpoint}: {len(metrics)} episodes of {seconds:g} s, {physics}{pushes}")
+        on = f", library {a.library}" if a.library else ""
+        print(f"{checkpoint}: {len(metrics)} episodes of {seconds:g} s, {physics}{pushes}{on}")
         print(format_episodes(metrics, seconds))
         if a.record:
             print(f"rollout: {a.record}")
