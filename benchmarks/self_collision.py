@@ -73,7 +73,6 @@ def solve_stance(collision: SelfCollision, constrained: bool, tmp: Path) -> None
     data = yaml.safe_load((ROOT / "robots" / "g1" / "stand.yaml").read_text())
     data["robot"] = str(ROOT / "robots" / "g1" / "robot.yaml")
     data["joint_bounds"] = KNOCK_KNEED
-    data.pop("self_collision", None)  # stand.yaml's own pairs: the two solves differ only in PAIRS
     if constrained:
         data["self_collision"] = {"pairs": PAIRS, "margin": MARGIN}
     path = tmp / f"stand_{int(constrained)}.yaml"

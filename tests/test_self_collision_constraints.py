@@ -30,13 +30,10 @@ KNOCK_KNEED = {"left_hip_roll_joint": [-0.5236, -0.2], "right_hip_roll_joint": [
 
 
 def _g1_problem(tmp_path: Path, source: Path = STAND, **changes) -> Path:
-    """The shipped problem file without its own ``self_collision`` section (a test passes the one it means), its
-    output and its standing problem, with ``changes``."""
     data = yaml.safe_load(source.read_text())
     data["robot"] = str(ROOT / "robots" / "g1" / "robot.yaml")
     data.pop("output", None)
     data.pop("standing", None)
-    data.pop("self_collision", None)
     data.update(changes)
     path = tmp_path / source.name
     path.write_text(yaml.safe_dump(data))
@@ -96,9 +93,9 @@ def test_unknown_and_meshless_links_are_named(tmp_path: Path, g1):
 
 
 def test_without_the_key_every_problem_transcribes_as_before(tmp_path: Path, g1):
-    """The G1 running NLP without the key keeps its variables and rows; with the key, only self_collision rows are
-    added, one per sphere pair at every node whose configuration no other node's rows already bound."""
-    run = GaitTranscription(g1, load_problem(_g1_problem(tmp_path, ROOT / "robots" / "g1" / "run.yaml")))
+    """The G1 running NLP keeps its variables and rows; with the key, only self_collision rows are added, one per
+    sphere pair at every node whose configuration no other node's rows already bound."""
+    run = GaitTranscription(g1, load_problem(ROOT / "robots" / "g1" / "run.yaml"))
     assert (run.nlp.n_variables, run.nlp.n_constraints) == (5600, 6114)
     spec = {"pairs": [KNEES, ["left_ankle_pitch_link", "right_knee_link"]], "margin": 0.02}
     constrained = GaitTranscription(
@@ -130,9 +127,9 @@ def _solve(path: Path, tmp_path: Path):
 
 @pytest.mark.slow
 def test_a_colliding_g1_stance_solves_collision_free_with_the_constraints(tmp_path: Path, g1):
-    """The G1 standing on hips rolled inwards: unconstrained, its knees pass into each other. With the knees, the
-    feet and the hands and hips constrained to a 1 cm margin, the coal check of every link pair's meshes finds no
-    contact, and each pair keeps the margin."""
+    """The G1 standing on hips rolled inwards: unconstrained, its knees pass into each other (and its hands rest
+    inside its hips, as in the shipped standing pose). With the knees, the feet and the hands and hips constrained
+    to a 1 cm margin, the coal check of every link pair's meshes finds no contact, and each pair keeps the margin."""
     collision = SelfCollision(g1)
     free = tmp_path / "free"
     free.mkdir()
