@@ -49,15 +49,16 @@ def test_table_reproduces_the_stored_nodes_on_both_sides(task, table, side):
     np.testing.assert_allclose(ref.q, states.qpos[side, nodes, 7:], atol=2e-3)
     qdot = states.qvel[side, :, 6:]
     assert np.all(np.abs(ref.qdot - qdot[nodes]) <= 0.02 * np.abs(qdot).max(axis=0) + 0.1)
-    tau = g.tau[nodes]
+    tau = g.tau
     if side == 1:  # the mirrored step's torques: left and right joints swapped, roll and yaw joints negated
         robot = task.robot
         iv = robot.actuated_v_index
-        full = np.zeros((len(nodes), robot.nv))
+        full = np.zeros((len(tau), robot.nv))
         full[:, iv] = tau
         tau = np.array([robot.mirror_v(v)[iv] for v in full])
-    # the grid's linear interpolation rounds the torque's kinks at the nodes: within 2% of each joint's peak
-    assert np.all(np.abs(ref.tau - tau) <= 0.02 * np.abs(g.tau).max(axis=0) + 0.5)
+    # the grid's linear interpolation rounds the torque's kinks at the nodes: within 2% of each joint's peak (the
+    # peak of the joint as it is on this side: mirroring moves a torque to the other leg's joint)
+    assert np.all(np.abs(ref.tau - tau[nodes]) <= 0.02 * np.abs(tau).max(axis=0) + 0.5)
 
 
 def test_pd_target_makes_the_actuators_apply_the_feedforward_torque(task, table):

@@ -97,7 +97,9 @@ def test_a_colliding_g1_posture_fails_verify(g1_collision: SelfCollision, g1):
 @pytest.mark.skipif(not G1_RUN.is_file(), reason="library/g1_run.h5 not built")
 def test_shipped_g1_gaits_clear_themselves():
     """Every shipped gait and the standing pose, in the verify table with their closest pair; none penetrates
-    beyond the default tolerance except the known ones, and those only through the right hand into the torso."""
+    beyond the default tolerance except known ones, and those only through the right hand into the torso. (The set is
+    checked as a bound: CI re-solves library/g1_run.h5 cold before the tests, and that solve may keep a gait clear
+    that the shipped file lets through.)"""
     checks, _ = verify_library(G1_RUN)
     table = format_checks(checks)
     assert "self clear" in table.splitlines()[0] and "closest links" in table.splitlines()[0]
@@ -108,7 +110,7 @@ def test_shipped_g1_gaits_clear_themselves():
         if check.metrics["self_clearance"] < -DEFAULT_TOLERANCE:
             assert check.labels["closest_pair"] == "torso_link/right_wrist_pitch_link", check.name
             deep.add(check.name)
-    assert deep == KNOWN_PENETRATING
+    assert deep <= KNOWN_PENETRATING
 
 
 def test_rabbit_has_no_collision_geometry_and_no_column():

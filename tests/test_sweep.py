@@ -9,7 +9,6 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -151,27 +150,23 @@ def test_a_one_axis_sweep_from_the_first_speed_is_the_library_solves_chain():
             np.testing.assert_array_equal(getattr(entry.gait, attribute), getattr(gait, attribute))
 
 
-class _Killer(threading.Thread):
-    """Kills, with SIGKILL, the worker process a task whose key contains ``label`` is running on, ``times``
-    times (each time the engine gives it to a worker again)."""
+class _KillOnAssign:
+    """A scheduler plugin that kills, with SIGKILL, the worker a task whose key contains ``label`` is given to, the
+    moment the scheduler gives it, ``times`` times: every death lands mid-task, however short the task."""
 
-    def __init__(self, client, label: str, times: int):
-        super().__init__(daemon=True)
-        self.client, self.label, self.times = client, label, times
+    name = "kill-on-assign"
+
+    def __init__(self, scheduler, label: str, times: int):
+        self.scheduler, self.label, self.times = scheduler, label, times
         self.kills: list[int] = []
-        self.stop = threading.Event()
 
-    def run(self) -> None:
-        last = None
-        while not self.stop.is_set() and len(self.kills) < self.times:
-            for address, keys in self.client.processing().items():
-                if address != last and any(self.label in str(k) for k in keys):
-                    pid = self.client.run(os.getpid, workers=[address])[address]
-                    os.kill(pid, signal.SIGKILL)
-                    self.kills.append(pid)
-                    last = address
-                    break
-            time.sleep(0.005)
+    def transition(self, key, start, finish, *args, **kwargs) -> None:
+        if finish != "processing" or self.label not in str(key) or len(self.kills) >= self.times:
+            return
+        worker = self.scheduler.tasks[key].processing_on
+        if worker is not None and worker.pid:
+            os.kill(worker.pid, signal.SIGKILL)
+            self.kills.append(worker.pid)
 
 
 def _await_workers(client, n: int) -> None:
@@ -180,13 +175,13 @@ def _await_workers(client, n: int) -> None:
 
 def test_a_worker_killed_mid_solve_costs_its_task_one_retry_elsewhere(client, serial):
     _await_workers(client, 2)
-    killer = _Killer(client, "period=0.4 speed=0.45 ", times=1)  # the seed: every other gait waits for it
-    killer.start()
+    scheduler = client.cluster.scheduler
+    killer = _KillOnAssign(scheduler, "period=0.4 speed=0.45 ", times=1)  # the seed: every other gait waits for it
+    scheduler.add_plugin(killer)
     try:
         result = run_sweep(client, WALK, GRID, [(1, 0)], log=None)
     finally:
-        killer.stop.set()
-        killer.join()
+        scheduler.remove_plugin(name=killer.name)
     assert len(killer.kills) == 1
     _same_gaits(result, serial)
 
@@ -195,13 +190,13 @@ def test_a_gait_whose_worker_dies_twice_fails_alone_and_nothing_is_written(clien
     _await_workers(client, 2)
     axes = [Axis("speed", (0.35, 0.45, 0.55, 0.65))]
     seeds = spread_seeds((4,), 2)  # two chains: 0.35 -> 0.45 and 0.55 -> 0.65
-    killer = _Killer(client, "speed=0.55 ", times=2)
-    killer.start()
+    scheduler = client.cluster.scheduler  # the local cluster's scheduler runs in this process
+    killer = _KillOnAssign(scheduler, "speed=0.55 ", times=2)
+    scheduler.add_plugin(killer)
     try:
         result = run_sweep(client, WALK, axes, seeds, log=None)
     finally:
-        killer.stop.set()
-        killer.join()
+        scheduler.remove_plugin(name=killer.name)
     assert len(killer.kills) == 2
     status = {entry.values["speed"]: (entry.solved, entry.reason) for entry in result.points.values()}
     assert status[0.35][0] and status[0.45][0]
