@@ -10,7 +10,9 @@ Two executions of the same graph, giving the same gaits bit for bit (each task s
 distributed (:mod:`hybridopt.solve.cluster`), where each worker builds the problem once. There the relaxed cold
 start's first stage is a task of its own, solved on one worker while another builds the NLP, and each chain is
 hinted onto a worker of its own (a loose restriction: a chain whose worker is gone runs elsewhere), since Dask's
-locality alone would keep every chain on the worker that solved the first gait.
+locality alone would keep every chain on the worker that solved the first gait. The other lanes' NLP builds are
+pinned to their workers (a build elsewhere builds nothing the lane can use, and an idle worker would steal it
+while the lane's worker runs the relaxed stage), so each is done by the time its lane's first gait arrives.
 """
 
 from __future__ import annotations
@@ -44,7 +46,8 @@ Chain = list[tuple[int, float]]  # (index into the library's speeds, speed), eac
 
 # Dask priorities (higher first on a worker): the relaxed stage and the first gait are on the critical path; a
 # worker's NLP build waits for the stage when both are on one worker; a side task (the standing pose) takes what
-# is left
+# is left. Priorities order only the tasks a worker holds at once: a side task submitted early runs whenever its
+# worker waits for a chain's next gait, so it is submitted once a worker is left without a lane
 PRIORITY_STAGE = 100
 PRIORITY_FIRST = 90
 PRIORITY_WARM = 50
@@ -203,8 +206,8 @@ def _warm(spec: ProblemSpec, index: int, speed: float, parent: GaitStep | None) 
     return worker_problem(spec).warm(index, speed, parent)
 
 
-def _side(work: Callable[[], Any], _first_gait: GaitStep) -> Any:
-    """``work()``, once the first gait is solved (its input only orders the task)."""
+def _side(work: Callable[[], Any], *_after: GaitStep) -> Any:
+    """``work()``, once the given gaits are solved (they only order the task)."""
     return work()
 
 
@@ -219,7 +222,8 @@ def solve_on_cluster(
 ) -> tuple[ContinuationReport, Any]:
     """Solve the graph of ``config``'s continuation on the Dask cluster of ``client``: the same gaits as
     :func:`solve_library`, the progress table printed in speed order as tasks finish. ``side`` (a picklable
-    callable) runs as a low-priority task once the first gait is solved; its result is returned beside the report
+    callable) runs as a low-priority task once a worker is free of the chains (at once after the first gait where
+    the chains leave a worker idle, else when the first chain ends); its result is returned beside the report
     (None without it). A failure cancels what cannot come before it and raises as :func:`solve_library` does;
     leaving the call any other way (an interrupt) cancels every task."""
     from distributed import as_completed
@@ -233,9 +237,9 @@ def solve_on_cluster(
     workers = sorted(client.scheduler_info()["workers"]) or [None]
     n_lanes = max((t.lane for t in tasks), default=0) + 1
 
-    def worker_of(lane: int) -> dict[str, Any]:
+    def worker_of(lane: int, strict: bool = False) -> dict[str, Any]:
         address = workers[lane % len(workers)]
-        return {} if address is None else {"workers": [address], "allow_other_workers": True}
+        return {} if address is None else {"workers": [address], "allow_other_workers": not strict}
 
     relaxed = config.cold_start in ("relaxed", "homotopy")
     futures: list[Future] = []
@@ -246,8 +250,8 @@ def solve_on_cluster(
                 _relaxed_stage, spec, speeds[0], pure=False, priority=PRIORITY_STAGE, **worker_of(min(1, n_lanes))
             )
             futures.append(stage)
-        builds = [
-            client.submit(_build, spec, pure=False, priority=PRIORITY_BUILD, **worker_of(lane))
+        builds = [  # lane 0's is awaited (its sizes head the table); nothing waits on the others
+            client.submit(_build, spec, pure=False, priority=PRIORITY_BUILD, **worker_of(lane, strict=lane > 0))
             for lane in range(min(n_lanes, len(workers)))
         ]
         futures += builds
@@ -271,15 +275,23 @@ def solve_on_cluster(
             by_index[task.index] = future
         futures += by_index.values()
         side_future = None
-        if side is not None and by_index:
-            side_future = client.submit(_side, side, by_index[0], pure=False, priority=PRIORITY_SIDE)
-            futures.append(side_future)
+        lane_left = {lane: sum(t.lane == lane for t in tasks) for lane in range(n_lanes)}
+
+        def submit_side(*after: Future) -> None:
+            nonlocal side_future
+            if side is not None and side_future is None and by_index:
+                side_future = client.submit(_side, side, *after, pure=False, priority=PRIORITY_SIDE)
+                futures.append(side_future)
+
+        if n_lanes < len(workers) and by_index:  # a worker has no lane: the side task runs there beside the chains
+            submit_side(by_index[0])
 
         build_s, n_variables, n_constraints = builds[0].result() if builds else (0.0, 0, 0)
         report = ContinuationReport(build_time_s=build_s, n_variables=n_variables, n_constraints=n_constraints)
         _print_header(log, config.name, n_variables, n_constraints, build_s)
         table = ProgressTable(log)
         index_of = {future.key: index for index, future in by_index.items()}
+        lane_of = {task.index: task.lane for task in tasks}
         chains_began = time.perf_counter()
         for future in as_completed(list(by_index.values())):
             try:
@@ -292,6 +304,10 @@ def solve_on_cluster(
             table.add(step)
             if index_of[future.key] == 0:
                 chains_began = time.perf_counter()
+            lane = lane_of[index_of[future.key]]
+            lane_left[lane] -= 1
+            if lane_left[lane] == 0:  # its worker is free
+                submit_side()
             failed = table.first_failure()
             if failed is not None:
                 client.cancel([f for i, f in by_index.items() if i > failed])
