@@ -148,13 +148,13 @@ def test_output_bounds_are_not_repeated_where_continuity_or_periodicity_already_
     bounded = {n for n in names if n in config.output_bounds}
     labels = {(r.group, r.label) for r in tr.nlp.rows}
     first, flight = tr.domains[0], tr.domains[-1]
-    end = f"{flight.prefix()}[{flight.domain.nodes - 1}]"
+    end = flight.node_label(flight.domain.nodes - 1)
     images = tr.periodic_bound_images()
     assert {names[j] for j in images} == bounded  # every G1 posture bound is mirror-symmetric
     for name in bounded:
-        assert (f"output_bounds[{name}]", f"{first.prefix()}[0]") in labels
-        assert (f"output_bounds[{name}]", f"{flight.prefix()}[0]") not in labels
-        assert (f"output_bounds[{name}]", f"{flight.prefix()}[1]") in labels
+        assert (f"output_bounds[{name}]", first.node_label(0)) in labels
+        assert (f"output_bounds[{name}]", flight.node_label(0)) not in labels
+        assert (f"output_bounds[{name}]", flight.node_label(1)) in labels
         assert (f"output_bounds[{name}]", end) not in labels
 
     gait = GaitLibrary.open(SHIPPED).gait("v1_100")

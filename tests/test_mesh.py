@@ -37,14 +37,14 @@ def test_a_doubled_mesh_keeps_every_node_and_interpolates_on_the_manifold(g1):
     y = resample(coarse, fine, x)
     for dc, df in zip(coarse.domains, fine.domains, strict=True):
         assert df.domain.nodes == 2 * dc.domain.nodes - 1
-        for block in (".q", ".v", ".tau"):
-            c, f = coarse.nlp.value(x, dc.prefix() + block), fine.nlp.value(y, df.prefix() + block)
+        for block in ("q", "v", "tau"):
+            c, f = coarse.nlp.value(x, getattr(dc, block)), fine.nlp.value(y, getattr(df, block))
             np.testing.assert_allclose(f[:, ::2], c, atol=1e-12)
-        q_c, q_f = coarse.nlp.value(x, dc.prefix() + ".q"), fine.nlp.value(y, df.prefix() + ".q")
+        q_c, q_f = coarse.nlp.value(x, dc.q), fine.nlp.value(y, df.q)
         np.testing.assert_allclose(q_f[7:, 1::2], 0.5 * (q_c[7:, :-1] + q_c[7:, 1:]), atol=1e-12)
         np.testing.assert_allclose(np.linalg.norm(q_f[3:7], axis=0), 1.0, atol=1e-12)
-        assert fine.nlp.value(y, df.prefix() + ".duration") == coarse.nlp.value(x, dc.prefix() + ".duration")
-    assert fine.nlp.value(y, "step_length") == coarse.nlp.value(x, "step_length")
+        assert fine.nlp.value(y, df.duration) == coarse.nlp.value(x, dc.duration)
+    assert fine.nlp.value(y, fine.vars.step_length) == coarse.nlp.value(x, coarse.vars.step_length)
 
 
 def test_a_vector_of_another_problem_is_refused(rabbit):

@@ -194,7 +194,7 @@ def test_relaxed_start_then_full_problem_converges(rabbit):
 
     _, config, tr = build(RUN)
     x0 = relaxed_guess(tr, 1.6)
-    alpha = tr.nlp.value(x0, f"{tr.domains[0].prefix()}.alpha")
+    alpha = tr.nlp.value(x0, tr.domains[0].alpha)
     assert np.abs(alpha).max() > 0.1  # the curves were fitted to the relaxed motion, not left at zero
     result = NLPSolver(tr.nlp, config.ipopt).solve(x0, tr.parameters(1.6))
     assert result.converged and result.max_violation < 1e-8
@@ -401,7 +401,7 @@ def test_relaxed_start_of_a_constant_period_library_is_the_free_one(tmp_path: Pa
     assert held.nlp.n_constraints == free.nlp.n_constraints + 1
     np.testing.assert_array_equal(relaxed_guess(held, 1.6), relaxed_guess(free, 1.6))
     x = relaxed_guess(held, 1.6, period=0.3)
-    total = sum(float(held.nlp.value(x, f"{dv.prefix()}.duration")[0, 0]) for dv in held.domains)
+    total = sum(float(held.nlp.value(x, dv.duration)[0, 0]) for dv in held.domains)
     assert total == pytest.approx(0.3, abs=1e-6)
 
 

@@ -115,28 +115,26 @@ def initial_guess(tr: GaitTranscription, speed: float) -> np.ndarray:
         V[:, 0] = V[:, 1] if n > 1 else 0.0
         A = np.gradient(V, h, axis=1) if n > 2 else np.zeros_like(V)
         TAU, LAM = _inverse_dynamics(tr, dv, Q, V, A)
-        nlp.set_initial(x0, f"{dv.prefix()}.q", Q)
-        nlp.set_initial(x0, f"{dv.prefix()}.v", V)
-        nlp.set_initial(x0, f"{dv.prefix()}.a", A)
-        nlp.set_initial(
-            x0, f"{dv.prefix()}.tau", np.clip(TAU, -robot.effort_limit[:, None], robot.effort_limit[:, None])
-        )
-        nlp.set_initial(x0, f"{dv.prefix()}.duration", T)
+        nlp.set_initial(x0, dv.q, Q)
+        nlp.set_initial(x0, dv.v, V)
+        nlp.set_initial(x0, dv.a, A)
+        nlp.set_initial(x0, dv.tau, np.clip(TAU, -robot.effort_limit[:, None], robot.effort_limit[:, None]))
+        nlp.set_initial(x0, dv.duration, T)
         for c, lam in LAM.items():
-            nlp.set_initial(x0, f"{dv.prefix()}.lambda[{c}]", lam)
+            nlp.set_initial(x0, dv.lam[c], lam)
         guesses.append((dv, Q, V))
         t0 += T
     _fit_curves(tr, x0, guesses)
-    nlp.set_initial(x0, "step_length", step)
+    nlp.set_initial(x0, tr.vars.step_length, step)
     for i, imp in tr.impacts.items():
         dv, Q, V = guesses[i]
         J = np.vstack([_contact_jacobian(tr, Q[:, -1], c) for c in imp.contacts])
-        nlp.set_initial(x0, f"{dv.prefix()}.v_plus", plastic_impact_velocity(robot.model, Q[:, -1], V[:, -1], J))
-        for c in imp.IMPULSE:
+        nlp.set_initial(x0, imp.v_plus, plastic_impact_velocity(robot.model, Q[:, -1], V[:, -1], J))
+        for c, impulse in imp.impulse.items():
             m = tr.contact_models[c]
             value = np.zeros(m.dim)
             value[m.normal_index] = robot.mass * 0.3  # a plausible landing impulse (N s)
-            nlp.set_initial(x0, f"{tr.domains[i].prefix()}.impulse[{c}]", value)
+            nlp.set_initial(x0, impulse, value)
     return x0
 
 
@@ -148,7 +146,7 @@ def _fit_curves(tr: GaitTranscription, x0: np.ndarray, guesses) -> None:
         p_ref = np.array(ca.Function("p_ref", [tr.nlp.problem()["x"]], [tr.reference_point(dv.index)])(x0)).ravel()
         Y = np.array([np.array(tr.y_fn(Q[:, k], p_ref)).ravel() for k in range(Q.shape[1])])
         s = np.linspace(0.0, 1.0, Q.shape[1])
-        tr.nlp.set_initial(x0, f"{dv.prefix()}.alpha", bezier_fit(s, Y, tr.degree))
+        tr.nlp.set_initial(x0, dv.alpha, bezier_fit(s, Y, tr.degree))
 
 
 def _contact_jacobian(tr: GaitTranscription, q: np.ndarray, contact: str) -> np.ndarray:
@@ -277,8 +275,8 @@ def fitted_to(tr: GaitTranscription, x: np.ndarray) -> np.ndarray:
     x0 = x.copy()
     guesses = []
     for dv in tr.domains:
-        Q = tr.nlp.value(x0, f"{dv.prefix()}.q")
-        guesses.append((dv, Q, tr.nlp.value(x0, f"{dv.prefix()}.v")))
+        Q = tr.nlp.value(x0, dv.q)
+        guesses.append((dv, Q, tr.nlp.value(x0, dv.v)))
     _fit_curves(tr, x0, guesses)
     return x0
 

@@ -15,9 +15,6 @@ import pinocchio as pin
 from hybridopt.config import ProblemConfig
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 
-# the blocks of a domain that hold one column per node; every other block has the same shape on every mesh
-_NODE_BLOCKS = (".q", ".v", ".a", ".tau", ".lambda[")
-
 
 def with_intervals(config: ProblemConfig, intervals: dict[str, int]) -> ProblemConfig:
     """``config`` with the named domains discretized into ``intervals[name]`` intervals (the others as they are)."""
@@ -38,22 +35,23 @@ def resample(source: GaitTranscription, target: GaitTranscription, x: np.ndarray
     accuracy: it is a start, not a solution."""
     model = target.robot.model
     out = target.nlp.initial_guess()
-    for name, block in target.nlp.blocks.items():
-        if name not in source.nlp.blocks:
-            raise KeyError(f"{target.config.name}: the source mesh has no variable {name!r}")
-        value = source.nlp.value(x, name)
-        if value.shape == block.shape:
-            target.nlp.set_initial(out, name, value)
+    sources = {var.name: var for var in source.vars.every()}
+    for var in target.vars.every():
+        if var.name not in sources:
+            raise KeyError(f"{target.config.name}: the source mesh has no variable {var.name!r}")
+        value = source.nlp.value(x, sources[var.name])
+        if value.shape == var.shape:
+            target.nlp.set_initial(out, var, value)
             continue
-        if not any(marker in name for marker in _NODE_BLOCKS) or value.shape[0] != block.shape[0]:
-            raise ValueError(f"{name}: shape {value.shape} cannot be carried to {block.shape}")
-        s_from, s_to = np.linspace(0.0, 1.0, value.shape[1]), np.linspace(0.0, 1.0, block.shape[1])
-        if name.endswith(".q"):
+        if not var.per_node or value.shape[0] != var.shape[0]:
+            raise ValueError(f"{var.name}: shape {value.shape} cannot be carried to {var.shape}")
+        s_from, s_to = np.linspace(0.0, 1.0, value.shape[1]), np.linspace(0.0, 1.0, var.shape[1])
+        if var.configuration:
             left = np.clip(np.searchsorted(s_from, s_to, side="right") - 1, 0, len(s_from) - 2)
             fraction = (s_to - s_from[left]) / (s_from[left + 1] - s_from[left])
             pairs = zip(left, fraction, strict=True)
             nodes = [pin.interpolate(model, value[:, j], value[:, j + 1], t) for j, t in pairs]
-            target.nlp.set_initial(out, name, np.column_stack(nodes))
+            target.nlp.set_initial(out, var, np.column_stack(nodes))
         else:
-            target.nlp.set_initial(out, name, np.array([np.interp(s_to, s_from, row) for row in value]))
+            target.nlp.set_initial(out, var, np.array([np.interp(s_to, s_from, row) for row in value]))
     return out

@@ -52,29 +52,28 @@ def decision_vector(tr: GaitTranscription, gait: GaitData, where: str = "gait") 
     x = nlp.initial_guess()
     index = np.asarray(gait.domain_index)
     for dv in tr.domains:
-        name, rows = dv.prefix(), np.flatnonzero(index == dv.index)
+        rows = np.flatnonzero(index == dv.index)
         Q = gait.q[rows].T
-        for key, values in (("q", Q), ("v", gait.v[rows].T), ("a", gait.a[rows].T), ("tau", gait.tau[rows].T)):
-            nlp.set_initial(x, f"{name}.{key}", values)
-        nlp.set_initial(x, f"{name}.duration", gait.domain_durations[dv.index])
-        nlp.set_initial(x, f"{name}.alpha", gait.bezier[dv.index])
+        for var, values in ((dv.q, Q), (dv.v, gait.v[rows].T), (dv.a, gait.a[rows].T), (dv.tau, gait.tau[rows].T)):
+            nlp.set_initial(x, var, values)
+        nlp.set_initial(x, dv.duration, gait.domain_durations[dv.index])
+        nlp.set_initial(x, dv.alpha, gait.bezier[dv.index])
         for c in dv.domain.contacts:
             m, j = tr.contact_models[c], contacts.index(c)
             lam = np.zeros((m.dim, len(rows)))
             for k, row in enumerate(rows):
                 pin.framesForwardKinematics(model, data, Q[:, k])
                 lam[:, k] = m.local_wrench(data.oMf[m.contact.frame_id].rotation, gait.contact_wrench[row, j])
-            nlp.set_initial(x, f"{name}.lambda[{c}]", lam)
-    nlp.set_initial(x, "step_length", gait.step_length)
+            nlp.set_initial(x, dv.lam[c], lam)
+    nlp.set_initial(x, tr.vars.step_length, gait.step_length)
     for i, imp in tr.impacts.items():
-        name = tr.domains[i].prefix()
-        nlp.set_initial(x, f"{name}.v_plus", gait.extra["impact_v_plus"])
-        q_end = nlp.value(x, f"{name}.q")[:, -1]
+        nlp.set_initial(x, imp.v_plus, gait.extra["impact_v_plus"])
+        q_end = nlp.value(x, tr.domains[i].q)[:, -1]
         pin.framesForwardKinematics(model, data, q_end)
         for c in imp.contacts:
             m = tr.contact_models[c]
             world = gait.extra["impact_impulse"][contacts.index(c)]
-            nlp.set_initial(x, f"{name}.impulse[{c}]", m.local_wrench(data.oMf[m.contact.frame_id].rotation, world))
+            nlp.set_initial(x, imp.impulse[c], m.local_wrench(data.oMf[m.contact.frame_id].rotation, world))
     return x
 
 

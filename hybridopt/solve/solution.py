@@ -20,11 +20,10 @@ def extract_gait(tr: GaitTranscription, result: SolveResult, speed: float) -> Ga
     durations, alphas = [], []
     t0 = 0.0
     for dv in tr.domains:
-        name = dv.prefix()
-        T = float(nlp.value(x, f"{name}.duration")[0, 0])
-        Q, V, A = (nlp.value(x, f"{name}.{k}") for k in ("q", "v", "a"))
-        TAU = nlp.value(x, f"{name}.tau")
-        LAM = {c: nlp.value(x, f"{name}.lambda[{c}]") for c in dv.domain.contacts}
+        T = float(nlp.value(x, dv.duration)[0, 0])
+        Q, V, A = (nlp.value(x, var) for var in (dv.q, dv.v, dv.a))
+        TAU = nlp.value(x, dv.tau)
+        LAM = {c: nlp.value(x, lam) for c, lam in dv.lam.items()}
         n = dv.domain.nodes
         rows["t"].append(t0 + np.linspace(0.0, T, n))
         rows["domain_index"].append(np.full(n, dv.index))
@@ -49,23 +48,23 @@ def extract_gait(tr: GaitTranscription, result: SolveResult, speed: float) -> Ga
         rows["y"].append(np.array([np.array(tr.y_fn(Q[:, k], p_ref)).ravel() for k in range(n)]))
         rows["yd"].append(np.array([np.array(tr.ydot_fn(Q[:, k], V[:, k], p_ref)).ravel() for k in range(n)]))
         durations.append(T)
-        alphas.append(nlp.value(x, f"{name}.alpha"))
+        alphas.append(nlp.value(x, dv.alpha))
         t0 += T
     extra: dict[str, np.ndarray] = {}
     for i, imp in tr.impacts.items():
-        name = tr.domains[i].prefix()
-        extra["impact_v_minus"] = nlp.value(x, f"{name}.v")[:, -1]
-        extra["impact_v_plus"] = nlp.value(x, f"{name}.v_plus").ravel()
+        dv = tr.domains[i]
+        extra["impact_v_minus"] = nlp.value(x, dv.v)[:, -1]
+        extra["impact_v_plus"] = nlp.value(x, imp.v_plus).ravel()
         impulse = np.zeros((len(contacts), 6))
-        q_end = nlp.value(x, f"{name}.q")[:, -1]
+        q_end = nlp.value(x, dv.q)[:, -1]
         pin.framesForwardKinematics(model, data, q_end)
         for c in imp.contacts:
             m = tr.contact_models[c]
             impulse[contacts.index(c)] = m.world_wrench(
-                data.oMf[m.contact.frame_id].rotation, nlp.value(x, f"{name}.impulse[{c}]").ravel()
+                data.oMf[m.contact.frame_id].rotation, nlp.value(x, imp.impulse[c]).ravel()
             )
         extra["impact_impulse"] = impulse
-    step_length = float(nlp.value(x, "step_length")[0, 0])
+    step_length = float(nlp.value(x, tr.vars.step_length)[0, 0])
     return GaitData(
         speed=float(speed),
         step_length=step_length,

@@ -17,7 +17,7 @@ import numpy as np
 from hybridopt.transcription.nlp_builder import NLPBuilder
 
 if TYPE_CHECKING:
-    from hybridopt.transcription.multiple_shooting import DomainVariables
+    from hybridopt.transcription.variables import DomainVariables
 
 
 @dataclass(frozen=True)
@@ -28,30 +28,30 @@ class CostContext:
 
 
 def _torque(dv: DomainVariables, k: int, ctx: CostContext) -> ca.SX:
-    return ca.sumsqr(dv.TAU[:, k])
+    return ca.sumsqr(dv.tau[:, k])
 
 
 def _joint_velocity(dv: DomainVariables, k: int, ctx: CostContext) -> ca.SX:
-    return ca.sumsqr(dv.V[ctx.actuated_v_index, k])
+    return ca.sumsqr(dv.v[ctx.actuated_v_index, k])
 
 
 def _joint_acceleration(dv: DomainVariables, k: int, ctx: CostContext) -> ca.SX:
-    return ca.sumsqr(dv.A[ctx.actuated_v_index, k])
+    return ca.sumsqr(dv.a[ctx.actuated_v_index, k])
 
 
 def _contact_force(dv: DomainVariables, k: int, ctx: CostContext) -> ca.SX:
-    return sum((ca.sumsqr(dv.LAM[c][:, k]) for c in dv.domain.contacts), ca.SX(0))
+    return sum((ca.sumsqr(dv.lam[c][:, k]) for c in dv.domain.contacts), ca.SX(0))
 
 
 def _posture(dv: DomainVariables, k: int, ctx: CostContext) -> ca.SX:
     """Distance of the joints from guess.pose: makes a static optimum unique, regularizes near-free joints."""
-    return ca.sumsqr(dv.Q[ctx.joint_q_index, k] - ca.DM(ctx.posture))
+    return ca.sumsqr(dv.q[ctx.joint_q_index, k] - ca.DM(ctx.posture))
 
 
 def _acceleration_smoothness(dv: DomainVariables, k: int, ctx: CostContext) -> ca.SX:
     """Trapezoidal collocation fixes a_k + a_{k+1} only, so an alternating a (and, in stance, an alternating
     contact force) would cost nothing: penalize consecutive differences."""
-    return ca.sumsqr(dv.A[:, min(k + 1, dv.domain.nodes - 1)] - dv.A[:, k])
+    return ca.sumsqr(dv.a[:, min(k + 1, dv.domain.nodes - 1)] - dv.a[:, k])
 
 
 INTEGRANDS: dict[str, Callable[[DomainVariables, int, CostContext], ca.SX]] = {
@@ -78,7 +78,7 @@ def trapezoid_weights(intervals: int) -> np.ndarray:
 def add_domain_costs(nlp: NLPBuilder, dv: DomainVariables, weights: dict[str, float], ctx: CostContext) -> None:
     d = dv.domain
     w = trapezoid_weights(d.intervals)
-    h = dv.T / d.intervals
+    h = dv.duration.expr / d.intervals
     for name, weight in weights.items():
         if weight == 0 or name in TRANSITION_TERMS:
             continue

@@ -1,13 +1,17 @@
 """A small registry of decision variables, parameters, named constraint groups and named cost terms.
 
 IPOPT sees one vector x and one vector g; people need names. Every variable block and every constraint row is
-recorded with its group (e.g. ``friction[left_foot]``) and label (e.g. ``single_support[12]``), so a failed solve
-can say which constraint at which node is violated, and a solution can be read back by name.
+recorded with its group (e.g. ``friction[left_foot]``) and label (e.g. ``single_support[12]``), and with the
+constraint set that added it (e.g. ``contact``), so a failed solve can say which constraint at which node is
+violated, and a solution can be read back by name.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -25,12 +29,20 @@ class Block:
         return self.shape[0] * self.shape[1]
 
 
+class Named(Protocol):
+    """A handle of a variable block (``hybridopt.transcription.variables.Variable``): anything with its name."""
+
+    @property
+    def name(self) -> str: ...
+
+
 @dataclass
 class RowRange:
     group: str
     label: str
     offset: int
     size: int
+    family: str = ""  # the constraint set that added the rows (see :meth:`NLPBuilder.constraint_set`)
 
 
 @dataclass
@@ -51,6 +63,7 @@ class NLPBuilder:
     _nx: int = 0
     _ng: int = 0
     _np: int = 0
+    _family: str = ""
 
     def variable(self, name: str, rows: int, cols: int = 1, lb=-np.inf, ub=np.inf, scale=1.0) -> ca.SX:
         """A rows×cols block of decision variables; bounds broadcast to the block (column-major, like CasADi).
@@ -115,8 +128,17 @@ class NLPBuilder:
         self.g.append(expr)
         self.lbg.append(np.broadcast_to(np.asarray(lb, float), (n,)).copy())
         self.ubg.append(np.broadcast_to(np.asarray(ub, float), (n,)).copy())
-        self.rows.append(RowRange(group, label, self._ng, n))
+        self.rows.append(RowRange(group, label, self._ng, n, self._family))
         self._ng += n
+
+    @contextmanager
+    def constraint_set(self, name: str) -> Iterator[None]:
+        """Rows constrained inside this block are recorded as added by the constraint set ``name``."""
+        outer, self._family = self._family, name
+        try:
+            yield
+        finally:
+            self._family = outer
 
     def minimize(self, name: str, expr: ca.SX) -> None:
         self.costs[name] = self.costs.get(name, 0) + expr
@@ -155,17 +177,18 @@ class NLPBuilder:
     def initial_guess(self) -> np.ndarray:
         return np.concatenate(self.x0)
 
-    def set_initial(self, x0: np.ndarray, name: str, value) -> None:
-        block = self.blocks[name]
+    def set_initial(self, x0: np.ndarray, var: Named | str, value) -> None:
+        """Block ``var`` (a handle, or its name) of ``x0`` set to ``value``, given in physical units."""
+        block = self.blocks[_name(var)]
         arr = np.asarray(value, float)
         if arr.size == block.size:
             arr = arr.reshape(block.shape, order="F")
         values = np.broadcast_to(arr, block.shape).ravel(order="F")
         x0[block.offset : block.offset + block.size] = values if block.scale is None else values / block.scale
 
-    def value(self, x: np.ndarray, name: str) -> np.ndarray:
-        """Block ``name`` of the NLP vector ``x``, in physical units."""
-        block = self.blocks[name]
+    def value(self, x: np.ndarray, var: Named | str) -> np.ndarray:
+        """Block ``var`` (a handle, or its name) of the NLP vector ``x``, in physical units."""
+        block = self.blocks[_name(var)]
         values = np.asarray(x[block.offset : block.offset + block.size])
         return (values if block.scale is None else values * block.scale).reshape(block.shape, order="F")
 
@@ -174,3 +197,7 @@ class NLPBuilder:
         excess = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
         out = [(float(excess[r.offset : r.offset + r.size].max()), r.group, r.label) for r in self.rows]
         return sorted(out, key=lambda item: -item[0])
+
+
+def _name(var: Named | str) -> str:
+    return var if isinstance(var, str) else var.name
