@@ -1,5 +1,5 @@
 """The transcription's constraint sets and variable handles: every row is recorded under the set that added it,
-a registry without a set builds the same NLP without exactly that set's rows, and the
+a registry without a set builds the same NLP without exactly that set's rows, reports name the set, and the
 handles cover the decision vector in its layout."""
 
 from __future__ import annotations
@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from hybridopt.config import load_problem
+from hybridopt.solve.nlp import SolveResult
 from hybridopt.transcription.constraints import DEFAULT_CONSTRAINTS, LateralSpacing, OutputBounds
 from hybridopt.transcription.multiple_shooting import GaitTranscription
+from hybridopt.transcription.nlp_builder import qualified_group
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ROOT / "robots" / "rabbit" / "run.yaml"
@@ -56,3 +58,21 @@ def test_the_handles_cover_the_decision_vector_in_its_layout(rabbit):
     assert all(v.per_node for dv in tr.domains for v in (dv.q, dv.v, dv.a, dv.tau, *dv.lam.values()))
     assert [dv.q.configuration for dv in tr.domains] == [True] * len(tr.domains)
     assert not any(v.per_node for v in (tr.vars.step_length, *(imp.v_plus for imp in tr.impacts.values())))
+
+
+def test_a_failure_report_names_the_set_of_each_violated_row():
+    assert qualified_group("contact", "friction[left_foot]") == "contact/friction[left_foot]"
+    assert qualified_group("dynamics", "dynamics") == "dynamics"
+    assert qualified_group("guard", "guard[touchdown right_foot]") == "guard[touchdown right_foot]"
+    result = SolveResult(
+        x=np.zeros(1),
+        lam_x=np.zeros(1),
+        lam_g=np.zeros(1),
+        objective=0.0,
+        status="Infeasible_Problem_Detected",
+        iterations=3,
+        solve_time_s=0.1,
+        max_violation=0.03,
+        worst=[(0.03, "friction[left_foot]", "0_single_support[12]", "contact"), (0.0, "speed", "step", "speed")],
+    )
+    assert result.diagnostic() == "  contact/friction[left_foot] at 0_single_support[12]: violated by 0.03"

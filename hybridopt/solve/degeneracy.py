@@ -11,14 +11,14 @@ NLP (~5000 × 5600), instant for RABBIT; this is a diagnostic, not part of a sol
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
 from hybridopt.solve.nlp import constraint_jacobian
-from hybridopt.transcription.nlp_builder import NLPBuilder
+from hybridopt.transcription.nlp_builder import NLPBuilder, qualified_group
 
 
 @dataclass
@@ -27,9 +27,14 @@ class Dependency:
 
     relative_singular_value: float
     rows: list[tuple[str, str, int, float]]  # (group, label, row within that group's range, weight)
+    families: list[str] = field(default_factory=list)  # per row, the constraint set that added it
 
     def describe(self) -> str:
-        terms = ", ".join(f"{group} at {label} r{i} ({w:+.2f})" for group, label, i, w in self.rows)
+        families = self.families or [""] * len(self.rows)
+        terms = ", ".join(
+            f"{qualified_group(family, group)} at {label} r{i} ({w:+.2f})"
+            for family, (group, label, i, w) in zip(families, self.rows, strict=True)
+        )
         return f"σ/σmax = {self.relative_singular_value:.1e}: {terms}"
 
 
@@ -47,12 +52,15 @@ class DegeneracyReport:
         return "\n".join([head, *(f"  {d.describe()}" for d in self.dependencies)])
 
 
-def _row_names(nlp: NLPBuilder) -> list[tuple[str, str, int]]:
+def _row_names(nlp: NLPBuilder) -> tuple[list[tuple[str, str, int]], list[str]]:
+    """Per row of g: (group, label, row within the range), and the constraint set that added it."""
     names: list[tuple[str, str, int]] = [("", "", 0)] * nlp.n_constraints
+    families = [""] * nlp.n_constraints
     for r in nlp.rows:
         for i in range(r.size):
             names[r.offset + i] = (r.group, r.label, i)
-    return names
+            families[r.offset + i] = r.family
+    return names, families
 
 
 def constraint_jacobian_function(nlp: NLPBuilder, block_rows: int = 100) -> ca.Function:
@@ -96,12 +104,13 @@ def dependent_constraints(
     # more rows than columns: the surplus is dependent by counting alone, and only the full U names it
     U, s, _ = sla.svd(A, full_matrices=A.shape[0] > A.shape[1], lapack_driver="gesdd")
     scale = s[0] if s[0] > 0 else 1.0
-    names = _row_names(nlp)
+    names, families = _row_names(nlp)
     found: list[Dependency] = []
     relative = np.concatenate([s / scale, np.zeros(U.shape[1] - len(s))])
     for k in np.flatnonzero(relative < tol)[::-1]:
         u = U[:, k]
         largest = np.argsort(-np.abs(u))[:top]
-        terms = [(*names[rows[i]], float(u[i])) for i in largest if abs(u[i]) > 1e-3]
-        found.append(Dependency(float(relative[k]), terms))
+        kept = [i for i in largest if abs(u[i]) > 1e-3]
+        terms = [(*names[rows[i]], float(u[i])) for i in kept]
+        found.append(Dependency(float(relative[k]), terms, [families[rows[i]] for i in kept]))
     return DegeneracyReport(len(rows), int((~on_bound).sum()), found)

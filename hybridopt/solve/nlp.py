@@ -13,7 +13,7 @@ import numpy as np
 from hybridopt.errors import HybridoptError
 from hybridopt.interrupts import call_interruptibly
 from hybridopt.solve.runtime import retain_freed_memory, single_threaded_blas
-from hybridopt.transcription.nlp_builder import NLPBuilder
+from hybridopt.transcription.nlp_builder import NLPBuilder, qualified_group
 
 # What made the prototypes fast: exact Hessian, MUMPS without its (expensive, here useless) scaling and
 # permutation (warm starts put them back: see WARM_START_IPOPT); tight tolerances because verify checks the physics
@@ -112,7 +112,7 @@ class SolveResult:
     iterations: int
     solve_time_s: float
     max_violation: float
-    worst: list[tuple[float, str, str]] = field(default_factory=list)
+    worst: list[tuple[float, str, str, str]] = field(default_factory=list)  # (violation, group, label, set)
     # of solve_time_s, the time in CasADi's function evaluations (f, g, their derivatives); the rest is IPOPT's
     # own, mostly the factorizations of the KKT system: where to look when a solve is slow
     function_time_s: float = 0.0
@@ -123,7 +123,9 @@ class SolveResult:
 
     def diagnostic(self, top: int = 5) -> str:
         rows = [
-            f"  {group} at {label}: violated by {value:.3g}" for value, group, label in self.worst[:top] if value > 0
+            f"  {qualified_group(family, group)} at {label}: violated by {value:.3g}"
+            for value, group, label, family in self.worst[:top]
+            if value > 0
         ]
         return "\n".join(rows) if rows else "  (no constraint violated; the solver stopped on its own criteria)"
 

@@ -192,11 +192,16 @@ class NLPBuilder:
         values = np.asarray(x[block.offset : block.offset + block.size])
         return (values if block.scale is None else values * block.scale).reshape(block.shape, order="F")
 
-    def violations(self, g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> list[tuple[float, str, str]]:
-        """(violation, group, label) per recorded row range, largest first."""
+    def violations(self, g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> list[tuple[float, str, str, str]]:
+        """(violation, group, label, constraint set) per recorded row range, largest first."""
         excess = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
-        out = [(float(excess[r.offset : r.offset + r.size].max()), r.group, r.label) for r in self.rows]
+        out = [(float(excess[r.offset : r.offset + r.size].max()), r.group, r.label, r.family) for r in self.rows]
         return sorted(out, key=lambda item: -item[0])
+
+
+def qualified_group(family: str, group: str) -> str:
+    """``family/group`` (e.g. ``contact/friction[left_foot]``), or the group alone where it already says it."""
+    return group if not family or group.split("[")[0] == family else f"{family}/{group}"
 
 
 def _name(var: Named | str) -> str:
