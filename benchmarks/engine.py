@@ -11,7 +11,7 @@ One run prints three tables:
    the measured seconds per gait and the graph's critical path, the wall time of a 500-gait sweep on 50 workers.
 
     python benchmarks/solve.py --engine [--no-g1] [--baseline COMMIT] [--sweep-speeds 0.15:1.05:0.1]
-                                        [--sweep-periods 0.35:0.55:0.05]
+                                        [--sweep-periods 0.35:0.55:0.05] [--rounds N] [--g1-only]
 """
 
 from __future__ import annotations
@@ -70,27 +70,38 @@ def baseline_tree(commit: str, where: Path) -> Path:
     return where
 
 
-def g1_table(baseline: str) -> dict:
-    """Table 1; returns the 2-worker run (for the estimate)."""
+def g1_table(baseline: str, rounds: int = 1) -> dict:
+    """Table 1; returns the fastest 2-worker run (for the estimate). Each round runs the forked solve and the
+    2-worker engine back to back, in alternating order, so a load that drifts over the run weighs on both alike;
+    the 1-worker engine runs once, after them."""
+    runs: list[tuple[str, dict]] = []
+    forked, two = f"forked two-chain solve ({baseline})", "engine, 2 local workers"
     with tempfile.TemporaryDirectory() as tmp:
         old = baseline_tree(baseline, Path(tmp) / "baseline")
         try:
-            runs = {
-                f"forked two-chain solve ({baseline})": solve_g1(old, None),
-                "engine, 2 local workers": solve_g1(ROOT, 2),
-                "engine, 1 local worker": solve_g1(ROOT, 1),
-            }
+            for k in range(rounds):
+                pair = [(forked, old, None), (two, ROOT, 2)]
+                for label, tree, workers in pair if k % 2 == 0 else pair[::-1]:
+                    runs.append((label, solve_g1(tree, workers)))
+            runs.append(("engine, 1 local worker", solve_g1(ROOT, 1)))
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old)], cwd=ROOT, check=False)
-    print("\nG1 running library, `hybridopt solve robots/g1/run.yaml` (one run each, alternating, same machine)")
+    print(
+        f"\nG1 running library, `hybridopt solve robots/g1/run.yaml` ({rounds} round(s) of forked and 2 workers, "
+        "alternating, then 1 worker; same machine)"
+    )
     print(f"{'':<40} {'wall [s]':>9} {'NLP build [s]':>14} {'first gait [s]':>15} {'warm mean [s]':>14} {'gaits':>6}")
-    for label, run in runs.items():
+    for label, run in runs:
         warm = statistics.mean(run["warm_s"]) if run["warm_s"] else math.nan
         print(
             f"{label:<40} {run['wall_s']:9.1f} {run['build_s']:14.1f} {run['first_s']:15.1f} {warm:14.2f} "
             f"{run['gaits']:6d}"
         )
-    return runs["engine, 2 local workers"]
+    if rounds > 1:
+        walls = {label: [r["wall_s"] for lb, r in runs if lb == label] for label in (forked, two)}
+        ratios = [e / f for f, e in zip(walls[forked], walls[two], strict=True)]
+        print(f"engine 2 workers / forked, per round: {', '.join(f'{r:.3f}' for r in ratios)}")
+    return min((r for label, r in runs if label == two), key=lambda r: r["wall_s"])
 
 
 def first_solve_table(g1: bool) -> None:
@@ -163,8 +174,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--baseline", default=BASELINE, help="the commit of the forked two-chain solve")
     parser.add_argument("--sweep-speeds", default="0.15:1.05:0.1")
     parser.add_argument("--sweep-periods", default="0.35:0.55:0.05")
+    parser.add_argument("--rounds", type=int, default=1, help="rounds of the forked and the 2-worker G1 solve")
+    parser.add_argument("--g1-only", action="store_true", help="the G1 library table alone")
     args = parser.parse_args(argv)
-    g1 = g1_table(args.baseline) if args.g1 else None
+    if args.rounds < 1:
+        parser.error(f"--rounds: expected at least 1, got {args.rounds}")
+    g1 = g1_table(args.baseline, args.rounds) if args.g1 else None
+    if args.g1_only:
+        return
     first_solve_table(args.g1)
     rabbit, rabbit_cold = sweep_table(args.sweep_speeds, args.sweep_periods)
     print("\nEstimated wall time of larger sweeps, from the seconds measured above")
