@@ -27,7 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from hybridopt.config import load_problem
+from hybridopt.problem import load_problem
 from hybridopt.solve.cluster import ProblemSpec, engine
 from hybridopt.solve.grid import critical_path, grid_graph, parse_axis, spread_seeds
 from hybridopt.solve.sweep import _seed_task, run_sweep
@@ -100,7 +100,7 @@ def first_solve_table(g1: bool) -> None:
     with engine(n_workers=1) as client:
         for path, speed in problems:
             config = load_problem(ROOT / path)
-            spec = ProblemSpec(config, config.ipopt)
+            spec = ProblemSpec(config, config.solve.ipopt)
             seconds = []
             for _ in range(3):
                 began = time.perf_counter()

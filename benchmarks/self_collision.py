@@ -79,7 +79,7 @@ def solve_stance(collision: SelfCollision, constrained: bool, tmp: Path) -> None
     path.write_text(yaml.safe_dump(data))
     robot, config, tr = build(path)
     began = time.perf_counter()
-    report = solve_library(tr, [0.0], config.ipopt, log=io.StringIO())
+    report = solve_library(tr, [0.0], config.solve.ipopt, log=io.StringIO())
     wall = time.perf_counter() - began
     out = tmp / f"stand_{int(constrained)}.h5"
     write_library(out, library_header(robot, config), report.gaits)

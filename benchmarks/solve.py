@@ -61,7 +61,7 @@ def run_once(problem: Path, ipopt: dict, start_from: Path | None = None, cluster
     if start_from is not None:
         start = (seed_from_library(tr, GaitLibrary.open(start_from), config.speeds[0])[0], str(start_from))
     transcribe_s = time.perf_counter() - began
-    options = {**config.ipopt, **ipopt}
+    options = {**config.solve.ipopt, **ipopt}
     if cluster:
         with engine() as client:
             report, _ = solve_on_cluster(client, config, list(config.speeds), options, log=None, start=start)

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from hybridopt.config import ProblemConfig
 from hybridopt.hybrid import GuardKind, ResetKind, plastic_impact_velocity
 from hybridopt.model.robot import Robot
+from hybridopt.problem import ProblemConfig
 
 
 @dataclass(frozen=True)

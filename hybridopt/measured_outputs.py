@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from hybridopt.config import OutputSpec
 from hybridopt.model.robot import Robot
+from hybridopt.problem import OutputSpec
 
 AXIS = {"x": 0, "y": 1, "z": 2}
 ANGLE = {"roll": 0, "pitch": 1, "yaw": 2}

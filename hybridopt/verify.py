@@ -14,13 +14,14 @@ import numpy as np
 import pinocchio as pin
 
 from hybridopt.bezier import bezier_eval
-from hybridopt.config import ProblemConfig, load_problem
 from hybridopt.gaitlib import Gait, GaitLibrary
 from hybridopt.hybrid import plastic_impact_velocity
 from hybridopt.landing import landings, peak_normal_force_bw
+from hybridopt.library_problem import problem_of
 from hybridopt.measured_outputs import measure_outputs, reference_points
 from hybridopt.model.collision import SelfCollision
 from hybridopt.model.robot import Robot, load_robot
+from hybridopt.problem import ProblemConfig, load_problem
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,11 +63,6 @@ def find_robot_file(robot_name: str) -> Path:
         if candidate.is_file():
             return candidate
     raise FileNotFoundError(f"no robots/{robot_name}/robot.yaml under {Path.cwd()} or {REPO_ROOT}; pass --robot")
-
-
-def problem_of(library: GaitLibrary, robot_file: Path) -> ProblemConfig:
-    """The problem stored in the library, resolved as if it lived beside the robot file."""
-    return load_problem(robot_file.parent / "__stored_problem__.yaml", text=library.header.problem_yaml)
 
 
 def _fext_world(robot: Robot, q: np.ndarray, wrenches: np.ndarray, points: np.ndarray) -> list[pin.Force]:

@@ -18,8 +18,8 @@ from functools import cached_property
 
 import torch
 
-from hybridopt.config import OutputSpec
 from hybridopt.model.symmetry import mirrored_name
+from hybridopt.problem import OutputSpec
 from rl_consumer.backend import SimState
 from rl_consumer.spatial import rpy_from_matrix, rpy_rates, small_matmul, yaw_rotation
 from rl_consumer.task import Task

@@ -15,10 +15,11 @@ import numpy as np
 import pinocchio as pin
 
 from hybridopt.bezier import bezier_fit
-from hybridopt.config import ProblemConfig, library_header, load_problem
 from hybridopt.gaitlib import GaitData, write_library
+from hybridopt.library_problem import library_header
 from hybridopt.measured_outputs import measure_outputs, reference_points
 from hybridopt.model.robot import Robot, load_robot
+from hybridopt.problem import ProblemConfig, load_problem
 from rl_consumer import g1
 from rl_consumer.config import REPO_ROOT
 

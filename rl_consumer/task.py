@@ -1,7 +1,7 @@
 """Everything static about the task, loaded once: robot, stored problem, gait library, MuJoCo model, index maps.
 
 The library carries the problem text that produced it, so the output definitions the rewards use are exactly the
-optimizer's (``hybridopt.verify.problem_of``); the MuJoCo model is the twin built from the same URDF
+optimizer's (``hybridopt.library_problem.problem_of``); the MuJoCo model is the twin built from the same URDF
 (``hybridopt.model.mujoco_model``), with a site on every frame an output names.
 """
 
@@ -13,8 +13,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from hybridopt.config import ProblemConfig
 from hybridopt.gaitlib import GaitLibrary
+from hybridopt.library_problem import problem_of
 from hybridopt.measured_outputs import measure_outputs, reference_points
 from hybridopt.model.mujoco_model import (
     PDGains,
@@ -26,7 +26,8 @@ from hybridopt.model.mujoco_model import (
 )
 from hybridopt.model.robot import Robot, load_robot
 from hybridopt.model.symmetry import mirrored_name
-from hybridopt.verify import find_robot_file, problem_of
+from hybridopt.problem import ProblemConfig
+from hybridopt.verify import find_robot_file
 from rl_consumer import g1
 from rl_consumer.backend import add_state_sensors
 from rl_consumer.collision import replace_meshes_by_capsules

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridopt.config import load_problem
+from hybridopt.problem import load_problem
 from hybridopt.solve.nlp import SolveResult
 from hybridopt.transcription.constraints import DEFAULT_CONSTRAINTS, LateralSpacing, OutputBounds
 from hybridopt.transcription.multiple_shooting import GaitTranscription

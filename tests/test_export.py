@@ -18,10 +18,10 @@ import yaml
 
 from hybridopt.bezier import bezier_fit
 from hybridopt.cli import main
-from hybridopt.config import load_problem
 from hybridopt.export.robot_rl import gait_document
 from hybridopt.gaitlib import GaitData, GaitLibrary, LibraryHeader
 from hybridopt.measured_outputs import measure_outputs, reference_points
+from hybridopt.problem import load_problem
 from hybridopt.viz.context import LibraryContext, open_context
 
 ROOT = Path(__file__).resolve().parents[1]

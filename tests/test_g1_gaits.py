@@ -73,7 +73,7 @@ def test_g1_standing_pose_solves_and_verifies_with_mujoco(tmp_path: Path):
     from hybridopt.model.mujoco_model import build_mujoco_model
 
     robot, config, tr = build(ROOT / "robots" / "g1" / "stand.yaml")
-    report = solve_library(tr, [0.0], config.ipopt, log=io.StringIO())
+    report = solve_library(tr, [0.0], config.solve.ipopt, log=io.StringIO())
     path = tmp_path / "stand.h5"
     write_library(path, library_header(robot, config), report.gaits)
     gait = GaitLibrary.open(path).gait("v0_000")
@@ -108,7 +108,7 @@ def test_g1_running_gait_solves_from_scratch_and_verifies(tmp_path: Path, g1):
 
     robot, config, tr = build(RUN)
     speed = config.speeds[0]
-    report = solve_library(tr, [speed], config.ipopt, log=io.StringIO())
+    report = solve_library(tr, [speed], config.solve.ipopt, log=io.StringIO())
     path = tmp_path / "run.h5"
     write_library(path, library_header(robot, config), report.gaits)
     library = GaitLibrary.open(path)

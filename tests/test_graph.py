@@ -4,7 +4,6 @@ separately started scheduler and worker reached with --scheduler."""
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import json
 import subprocess
@@ -16,8 +15,8 @@ import numpy as np
 import pytest
 
 from hybridopt.cli import main
-from hybridopt.config import ProblemConfig
 from hybridopt.gaitlib import GaitLibrary
+from hybridopt.problem import ColdStart, Continuation, ProblemConfig
 from hybridopt.solve.cluster import engine
 from hybridopt.solve.graph import SolveTask, chains, continuation_graph, solve_library, solve_on_cluster
 from hybridopt.solve.library import build
@@ -61,7 +60,7 @@ def test_the_graph_lists_parents_first_in_the_problems_chains():
 
 def _walk(kind: str) -> tuple[ProblemConfig, GaitTranscription]:
     _, config, tr = build(WALK)
-    config = dataclasses.replace(config, continuation=kind)
+    config = config.with_solve(continuation=Continuation(kind))
     tr.config = config  # the NLP does not depend on it
     return config, tr
 
@@ -82,9 +81,9 @@ def _same(a, b) -> None:
 def test_a_local_cluster_gives_the_serial_library_bit_for_bit(client, kind):
     """Each worker builds the NLP itself; the gaits are those one process gives, the table in speed order."""
     config, tr = _walk(kind)
-    serial = solve_library(tr, WALK_SPEEDS, config.ipopt, log=None)
+    serial = solve_library(tr, WALK_SPEEDS, config.solve.ipopt, log=None)
     log = io.StringIO()
-    distributed, side = solve_on_cluster(client, config, WALK_SPEEDS, config.ipopt, log=log)
+    distributed, side = solve_on_cluster(client, config, WALK_SPEEDS, config.solve.ipopt, log=log)
     assert side is None
     _same(distributed, serial)
     assert _rows(log.getvalue()) == [f"{s:.3f}" for s in WALK_SPEEDS]
@@ -98,14 +97,14 @@ def test_two_chains_run_on_two_workers_and_a_chain_on_one(client):
     for kind, n_workers in (("split", 2), ("sequential", 1)):
         config, _ = _walk(kind)
         with get_task_stream(client) as stream:
-            solve_on_cluster(client, config, WALK_SPEEDS, config.ipopt, log=None)
+            solve_on_cluster(client, config, WALK_SPEEDS, config.solve.ipopt, log=None)
         warm = {r["worker"] for r in stream.data if str(r["key"]).startswith("_warm")}
         assert len(warm) == n_workers, (kind, warm)
 
 
 def test_the_relaxed_stage_is_a_task_beside_the_build_and_changes_nothing(client):
     robot, config, _ = build(RUN)
-    config = dataclasses.replace(config, cold_start="relaxed")
+    config = config.with_solve(cold_start=ColdStart.RELAXED)
     tr = GaitTranscription(robot, config)
     speeds = [1.6, 1.4]
     serial_log, log = io.StringIO(), io.StringIO()
@@ -122,7 +121,7 @@ def test_a_failure_names_its_speed(client):
     config, _ = _walk("interleaved")
     speeds = [0.35, 6.0, 0.45, 0.55]
     with pytest.raises(SolveError, match=r"gait at speed 6\.0 m/s did not converge"):
-        solve_on_cluster(client, config, speeds, config.ipopt, log=None)
+        solve_on_cluster(client, config, speeds, config.solve.ipopt, log=None)
 
 
 def test_scheduler_address_solves_on_a_separately_started_cluster(tmp_path: Path, capsys):

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 import io
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from hybridopt.problem import ColdStart
 from hybridopt.solve.library import build
 from hybridopt.solve.mesh import resample, with_intervals
 from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -60,13 +60,13 @@ def test_a_relaxed_stage_on_a_coarse_mesh_starts_the_full_problem(rabbit):
     from hybridopt.solve.graph import solve_library
 
     _, config, tr = build(RABBIT_RUN)
-    fine = dataclasses.replace(config, cold_start="relaxed")
-    coarse = dataclasses.replace(fine, relaxed_intervals={"single_support": 10, "flight": 6})
+    fine = config.with_solve(cold_start=ColdStart.RELAXED)
+    coarse = fine.with_solve(relaxed_intervals={"single_support": 10, "flight": 6})
     results = {}
     for name, cfg in (("fine", fine), ("coarse", coarse)):
         tr.config = cfg
         log = io.StringIO()
-        report = solve_library(tr, [1.6], cfg.ipopt, log=log)
+        report = solve_library(tr, [1.6], cfg.solve.ipopt, log=log)
         (results[name],) = report.gaits.values()
         assert ("10 + 6 intervals" in log.getvalue()) == (name == "coarse"), log.getvalue()
     assert results["coarse"].objective == pytest.approx(results["fine"].objective, rel=1e-6)
@@ -80,7 +80,7 @@ def test_a_full_problem_that_fails_from_the_coarse_stage_retries_from_the_proble
     from hybridopt.solve.graph import solve_library
 
     _, config, tr = build(RABBIT_RUN)
-    tr.config = dataclasses.replace(config, cold_start="relaxed", relaxed_intervals={"single_support": 10, "flight": 6})
+    tr.config = config.with_solve(cold_start=ColdStart.RELAXED, relaxed_intervals={"single_support": 10, "flight": 6})
     original, calls = nlp.NLPSolver.solve, []
 
     def first_fitted_start_fails(self, *args, **kwargs):
@@ -92,7 +92,7 @@ def test_a_full_problem_that_fails_from_the_coarse_stage_retries_from_the_proble
 
     monkeypatch.setattr(nlp.NLPSolver, "solve", first_fitted_start_fails)
     log = io.StringIO()
-    report = solve_library(tr, [1.6], tr.config.ipopt, log=log)
+    report = solve_library(tr, [1.6], tr.config.solve.ipopt, log=log)
     text = log.getvalue()
     (gait,) = report.gaits.values()
     assert gait.converged, text

@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hybridopt.config import check_against_robot, load_problem
 from hybridopt.errors import ConfigError
 from hybridopt.model.robot import load_robot
+from hybridopt.problem import check_against_robot, load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -12,9 +12,9 @@ import pytest
 import yaml
 
 from hybridopt.bezier import bernstein_basis, bezier_fit
-from hybridopt.config import load_problem
 from hybridopt.gaitlib import GaitLibrary
 from hybridopt.hybrid import plastic_impact_velocity
+from hybridopt.problem import load_problem
 from hybridopt.solve.library import solve_problem
 from hybridopt.solve.nlp import SolveError
 from hybridopt.verify import GaitCheck, check_library_period, verify_library
@@ -171,7 +171,7 @@ def test_standing_pose_is_static_and_stored_with_the_library(tmp_path: Path):
     from hybridopt.solve.library import build
 
     _, config, tr = build(tmp_path / "stand.yaml")
-    alone = solve_library(tr, list(config.speeds), config.ipopt, log=None).gaits["v0_000"]
+    alone = solve_library(tr, list(config.speeds), config.solve.ipopt, log=None).gaits["v0_000"]
     for attribute in ("q", "v", "tau", "bezier"):
         np.testing.assert_array_equal(getattr(standing, attribute), getattr(alone, attribute))
 
@@ -196,7 +196,7 @@ def test_relaxed_start_then_full_problem_converges(rabbit):
     x0 = relaxed_guess(tr, 1.6)
     alpha = tr.nlp.value(x0, tr.domains[0].alpha)
     assert np.abs(alpha).max() > 0.1  # the curves were fitted to the relaxed motion, not left at zero
-    result = NLPSolver(tr.nlp, config.ipopt).solve(x0, tr.parameters(1.6))
+    result = NLPSolver(tr.nlp, config.solve.ipopt).solve(x0, tr.parameters(1.6))
     assert result.converged and result.max_violation < 1e-8
 
 
@@ -211,9 +211,9 @@ def test_the_relaxed_stage_is_loosely_optimal_but_feasible(rabbit):
     from hybridopt.transcription.multiple_shooting import GaitTranscription
 
     _, config, tr = build(RUN)
-    assert RELAXED_IPOPT["tol"] > config.ipopt.get("tol", DEFAULT_IPOPT["tol"])
+    assert RELAXED_IPOPT["tol"] > config.solve.ipopt.get("tol", DEFAULT_IPOPT["tol"])
     assert "constr_viol_tol" not in RELAXED_IPOPT
-    stage = relaxed_solution(tr, 1.6, config.ipopt)
+    stage = relaxed_solution(tr, 1.6, config.solve.ipopt)
     assert "Solve_Succeeded" in stage.summary
     relaxed = GaitTranscription(tr.robot, relaxed_config(config), virtual_constraints=False)
     problem = relaxed.nlp.problem()
@@ -244,7 +244,7 @@ def test_homotopy_walks_a_relaxed_start_onto_the_curves(rabbit):
     for _, first, size in tr.homotopy_rows:
         np.testing.assert_allclose(at_zero[first : first + size], 0.0, atol=1e-12)
     log = io.StringIO()
-    result = homotopy_solve(NLPSolver(tr.nlp, config.ipopt), tr, x0, 1.6, log)
+    result = homotopy_solve(NLPSolver(tr.nlp, config.solve.ipopt), tr, x0, 1.6, log)
     assert result.converged and result.max_violation < 1e-8, log.getvalue()
     assert log.getvalue().count("homotopy θ") == 3
     final = np.array(g(result.x, tr.parameters(1.6))).ravel()
@@ -345,8 +345,8 @@ def test_a_solve_with_the_blockwise_jacobian_lands_on_the_whole_jacobians_gait()
     assert WARM_START_IPOPT["mumps_scaling"] != 0  # the slow end of the G1 library needs it
     _, config, tr = build(RUN)
     x0 = relaxed_guess(tr, 1.6)
-    blocks = NLPSolver(tr.nlp, config.ipopt, jacobian_block_rows=JACOBIAN_BLOCK_ROWS)
-    whole = NLPSolver(tr.nlp, config.ipopt, jacobian_block_rows=None)
+    blocks = NLPSolver(tr.nlp, config.solve.ipopt, jacobian_block_rows=JACOBIAN_BLOCK_ROWS)
+    whole = NLPSolver(tr.nlp, config.solve.ipopt, jacobian_block_rows=None)
     a, b = whole.solve(x0, tr.parameters(1.6)), blocks.solve(x0, tr.parameters(1.6))
     assert b.objective == pytest.approx(a.objective, rel=1e-8)
     np.testing.assert_allclose(b.x, a.x, atol=1e-6)
@@ -408,13 +408,13 @@ def test_relaxed_start_of_a_constant_period_library_is_the_free_one(tmp_path: Pa
 def _solve_in_process(problem: Path, out: Path, speeds: list[float], log) -> None:
     """The continuation in this process and its library written: a solver method monkeypatched here does not reach
     the worker processes of the cluster that ``solve_problem`` starts."""
-    from hybridopt.config import library_header
     from hybridopt.gaitlib import write_library
+    from hybridopt.library_problem import library_header
     from hybridopt.solve.graph import solve_library
     from hybridopt.solve.library import build
 
     robot, config, tr = build(problem)
-    report = solve_library(tr, speeds, config.ipopt, log=log)
+    report = solve_library(tr, speeds, config.solve.ipopt, log=log)
     write_library(out, library_header(robot, config), report.gaits)
 
 

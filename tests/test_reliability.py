@@ -24,10 +24,10 @@ import pytest
 
 from hybridopt import gaitlib
 from hybridopt.cli import main
-from hybridopt.config import load_problem
 from hybridopt.errors import ConfigError
 from hybridopt.gaitlib import GaitLibrary, GaitLibraryError, LibraryWriteError, library_lock, write_library
 from hybridopt.interrupts import call_interruptibly
+from hybridopt.problem import load_problem
 from hybridopt.solve import library as solve_library_module
 from hybridopt.solve.library import MergeError, solve_problem
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from hybridopt.config import load_problem
 from hybridopt.gaitlib import GaitLibrary
+from hybridopt.problem import load_problem
 from hybridopt.solve.library import solve_problem
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 from hybridopt.transcription.nlp_builder import NLPBuilder
@@ -116,7 +116,7 @@ def test_scaled_and_unscaled_nlps_find_the_same_gaits(tmp_path: Path):
 
 def test_rabbit_problem_keeps_si_units_unless_asked(rabbit):
     tr = GaitTranscription(rabbit, load_problem(RUN))
-    assert tr.config.variable_scaling == "none"
+    assert tr.config.solve.variable_scaling == "none"
     assert all(b.scale is None for b in tr.nlp.blocks.values())
     np.testing.assert_array_equal(tr.nlp.x_scale(), np.ones(tr.nlp.n_variables))
 

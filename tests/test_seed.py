@@ -28,7 +28,7 @@ G1_SHIPPED = ROOT / "library" / "g1_run.h5"
 @pytest.fixture(scope="module")
 def rabbit_solved():
     _, config, tr = build(WALK)
-    solver = NLPSolver(tr.nlp, config.ipopt)
+    solver = NLPSolver(tr.nlp, config.solve.ipopt)
     result = solver.solve(initial_guess(tr, 0.5), tr.parameters(0.5))
     return tr, solver, result
 

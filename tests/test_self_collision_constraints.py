@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import yaml
 
-from hybridopt.config import check_against_robot, load_problem
 from hybridopt.errors import ConfigError
 from hybridopt.gaitlib import GaitLibrary, write_library
 from hybridopt.model.collision import SelfCollision, build_geometry_model
 from hybridopt.model.sphere_fit import fit_spheres, link_triangles, uncovered_distance
+from hybridopt.problem import check_against_robot, load_problem
 from hybridopt.solve.graph import solve_library
 from hybridopt.solve.library import build, library_header
 from hybridopt.transcription.multiple_shooting import GaitTranscription
@@ -119,7 +119,7 @@ def test_without_the_key_every_problem_transcribes_as_before(tmp_path: Path, g1)
 
 def _solve(path: Path, tmp_path: Path):
     robot, config, tr = build(path)
-    report = solve_library(tr, [0.0], config.ipopt, log=io.StringIO())
+    report = solve_library(tr, [0.0], config.solve.ipopt, log=io.StringIO())
     out = tmp_path / f"{path.stem}.h5"
     write_library(out, library_header(robot, config), report.gaits)
     return robot, tr, GaitLibrary.open(out).gait("v0_000")

@@ -143,7 +143,7 @@ def test_a_one_axis_sweep_from_the_first_speed_is_the_library_solves_chain():
     speeds = [0.35, 0.45, 0.55]
     result = run_sweep(None, WALK, [Axis("speed", tuple(speeds))], [(0,)], log=None)
     _, config, tr = build(WALK)
-    report = solve_library(tr, speeds, config.ipopt, log=None)
+    report = solve_library(tr, speeds, config.solve.ipopt, log=None)
     for (k,), entry in result.points.items():
         gait = report.gaits[f"v{speeds[k]:.3f}".replace(".", "_")]
         for attribute in ATTRIBUTES:

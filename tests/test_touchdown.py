@@ -11,11 +11,11 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from hybridopt.config import TouchdownSpec, load_problem
 from hybridopt.errors import ConfigError
 from hybridopt.gaitlib import GaitLibrary
 from hybridopt.landing import landing_point_velocities, landings, peak_normal_force_bw
 from hybridopt.model.robot import load_robot
+from hybridopt.problem import TouchdownSpec, load_problem
 from hybridopt.solve.library import solve_problem
 from hybridopt.verify import check_gait, find_robot_file, problem_of
 

@@ -3,7 +3,7 @@
 A name ``ROBOT/PROBLEM`` is the file ``robots/ROBOT/PROBLEM.yaml`` of the served robots directory. Text is parsed
 as if it were a file of ``robots/ROBOT/`` (the request's ``robot``), else of the robots directory itself, so its
 relative ``robot:`` and ``standing:`` paths resolve there; they must be relative, without ``..``, and end inside the
-robots directory. The text is then loaded with :func:`hybridopt.config.load_problem`, so a bad problem is refused
+robots directory. The text is then loaded with :func:`hybridopt.problem.load_problem`, so a bad problem is refused
 with the same named error the command line gives, before a job exists.
 """
 
@@ -14,8 +14,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-from hybridopt.config import ProblemConfig, load_problem
 from hybridopt.errors import ConfigError
+from hybridopt.problem import ProblemConfig, load_problem
 from hybridopt.speeds import speeds_problem
 from hybridopt.yamlio import load_yaml_text
 

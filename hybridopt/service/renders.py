@@ -49,8 +49,8 @@ class Renders:
         """The library with its robot and stored problem (:class:`hybridopt.viz.context.LibraryContext`)."""
         if entry.sha256 in self._contexts:
             return self._contexts[entry.sha256]
+        from hybridopt.library_problem import problem_of
         from hybridopt.model.robot import load_robot
-        from hybridopt.verify import problem_of
         from hybridopt.viz.context import LibraryContext
 
         robot_file = self.catalog.robot_file(entry.library.header.robot)

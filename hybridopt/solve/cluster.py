@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING, Any
 import dask
 from distributed import Client, LocalCluster, WorkerPlugin
 
-from hybridopt.config import ProblemConfig, check_against_robot
 from hybridopt.errors import HybridoptError
 from hybridopt.interrupts import die_with_parent
+from hybridopt.problem import ProblemConfig, check_against_robot
 
 if TYPE_CHECKING:
     from hybridopt.solve.continuation import ContinuationProblem

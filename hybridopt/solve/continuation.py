@@ -24,6 +24,7 @@ from typing import TextIO
 import numpy as np
 
 from hybridopt.gaitlib import GaitData
+from hybridopt.problem import ColdStart, WarmStart
 from hybridopt.solve.initial_guess import RelaxedStart, fitted_to, initial_guess, relaxed_solution
 from hybridopt.solve.nlp import NLPSolver, SolveError, SolveResult
 from hybridopt.solve.solution import extract_gait
@@ -138,7 +139,7 @@ class ContinuationProblem:
     ):
         self.tr = tr
         self.ipopt = ipopt
-        self.relaxed = tr.config.cold_start in ("relaxed", "homotopy") and guess is initial_guess
+        self.relaxed = tr.config.solve.cold_start.has_relaxed_stage and guess is initial_guess
         self._plain_guess = guess
         self._solver: NLPSolver | None = None
         self._stepper: _Stepper | None = None
@@ -184,9 +185,8 @@ class ContinuationProblem:
     @property
     def stepper(self) -> _Stepper:
         if self._stepper is None:
-            self._stepper = _Stepper(
-                self.tr, self.solver, self._guess, None, self.tr.config.warm_start == "multipliers", self.relaxed
-            )
+            multipliers = self.tr.config.solve.warm_start is WarmStart.MULTIPLIERS
+            self._stepper = _Stepper(self.tr, self.solver, self._guess, None, multipliers, self.relaxed)
         return self._stepper
 
     def first(
@@ -288,9 +288,9 @@ class _Stepper:
         return self._step(index, speed, result, out)
 
     def cold(self, speed: float, bounds: dict[str, np.ndarray], out: TextIO) -> SolveResult:
-        coarse = self.fitted_start and bool(self.tr.config.relaxed_intervals)
+        coarse = self.fitted_start and bool(self.tr.config.solve.relaxed_intervals)
         x0 = self.guess(self.tr, speed, self.period, out)
-        if self.tr.config.cold_start == "homotopy":
+        if self.tr.config.solve.cold_start is ColdStart.HOMOTOPY:
             return homotopy_solve(self.solver, self.tr, x0, speed, out, bounds)
         result = self.solver.solve(
             x0,

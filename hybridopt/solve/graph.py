@@ -39,7 +39,7 @@ from hybridopt.transcription.multiple_shooting import GaitTranscription
 if TYPE_CHECKING:
     from distributed import Client, Future
 
-    from hybridopt.config import ProblemConfig
+    from hybridopt.problem import ProblemConfig
     from hybridopt.solve.cluster import ProblemSpec
 
 Chain = list[tuple[int, float]]  # (index into the library's speeds, speed), each from the one before it
@@ -152,7 +152,7 @@ def solve_library(
     table = ProgressTable(log)
     steps: dict[int, GaitStep] = {}
     chains_began = time.perf_counter()
-    for task in continuation_graph(speeds, tr.config.continuation):
+    for task in continuation_graph(speeds, tr.config.solve.continuation):
         failed = table.first_failure()
         if failed is not None and task.index > failed:
             continue
@@ -232,7 +232,7 @@ def solve_on_cluster(
 
     log = sys.stdout if log == "stdout" else log
     began = time.perf_counter()
-    tasks = continuation_graph(speeds, config.continuation)
+    tasks = continuation_graph(speeds, config.solve.continuation)
     spec = ProblemSpec(config, ipopt)
     workers = sorted(client.scheduler_info()["workers"]) or [None]
     n_lanes = max((t.lane for t in tasks), default=0) + 1
@@ -241,7 +241,7 @@ def solve_on_cluster(
         address = workers[lane % len(workers)]
         return {} if address is None else {"workers": [address], "allow_other_workers": not strict}
 
-    relaxed = config.cold_start in ("relaxed", "homotopy")
+    relaxed = config.solve.cold_start.has_relaxed_stage
     futures: list[Future] = []
     try:
         stage = None

@@ -17,8 +17,8 @@ import numpy as np
 import pinocchio as pin
 
 from hybridopt.bezier import bezier_fit
-from hybridopt.config import ProblemConfig, SelfCollisionSpec, TouchdownSpec
 from hybridopt.hybrid import plastic_impact_velocity
+from hybridopt.problem import Period, ProblemConfig, SelfCollisionSpec, TouchdownSpec
 from hybridopt.solve.mesh import resample, with_intervals
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 
@@ -26,7 +26,7 @@ from hybridopt.transcription.multiple_shooting import GaitTranscription
 def _pose(tr: GaitTranscription) -> np.ndarray:
     robot = tr.robot
     q = robot.neutral()
-    for joint, value in tr.config.guess_pose.items():
+    for joint, value in tr.config.solve.guess_pose.items():
         q[robot.model.idx_qs[robot.model.getJointId(joint)]] = value
     return q
 
@@ -228,7 +228,7 @@ def relaxed_config(config: ProblemConfig, period: float | None = None) -> Proble
     "Self-collision and URDF checks")."""
     return dataclasses.replace(
         config,
-        period="free" if period is None else period,
+        period=Period.FREE if period is None else period,
         touchdown=TouchdownSpec(),
         self_collision=SelfCollisionSpec(),
     )
@@ -251,7 +251,7 @@ def relaxed_solution(
     config = relaxed_config(tr.config, period)
     # on the problem's mesh, or on the coarser one the problem asks for (``relaxed_intervals``), whose solution is
     # carried onto the problem's mesh afterwards
-    coarse = config.relaxed_intervals if coarse_mesh else {}
+    coarse = config.solve.relaxed_intervals if coarse_mesh else {}
     relaxed = GaitTranscription(tr.robot, with_intervals(config, coarse), virtual_constraints=False)
     # the relaxed solution is only a start: a bounded effort, and an unconverged but feasible result still helps
     solver = NLPSolver(relaxed.nlp, {**(ipopt or {}), **RELAXED_IPOPT}, RELAXED_JACOBIAN_BLOCK_ROWS)

@@ -8,10 +8,11 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from hybridopt.config import ProblemConfig, check_against_robot, library_header, load_problem
 from hybridopt.errors import HybridoptError
 from hybridopt.gaitlib import GaitData, GaitLibrary, GaitLibraryError, LibraryHeader, library_lock, write_library
+from hybridopt.library_problem import library_header
 from hybridopt.model.robot import Robot, load_robot
+from hybridopt.problem import ProblemConfig, check_against_robot, load_problem
 from hybridopt.solve.cluster import engine
 from hybridopt.solve.continuation import ContinuationReport
 from hybridopt.solve.graph import solve_library, solve_on_cluster
@@ -82,7 +83,7 @@ def solve_problem(
         standing = _standing_task(config)
         with engine(scheduler, n_workers) as client:
             report, standing_result = solve_on_cluster(
-                client, config, speeds, config.ipopt, log=log, start=start, side=standing
+                client, config, speeds, config.solve.ipopt, log=log, start=start, side=standing
             )
         standing_gait = None
         if standing_result is not None:
@@ -145,5 +146,5 @@ def solve_standing(standing_file: str | Path) -> tuple[GaitData, str]:
     """The standing pose of a library, solved in this process: its gait and its progress lines."""
     log = io.StringIO()
     _, stand_config, stand_tr = build(standing_file)
-    stand = solve_library(stand_tr, list(stand_config.speeds), stand_config.ipopt, log=log)
+    stand = solve_library(stand_tr, list(stand_config.speeds), stand_config.solve.ipopt, log=log)
     return next(iter(stand.gaits.values())), log.getvalue()

@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from hybridopt.config import ProblemConfig
+from hybridopt.problem import ProblemConfig
 from hybridopt.transcription.multiple_shooting import GaitTranscription
 
 

@@ -30,10 +30,11 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import yaml
 
-from hybridopt.config import ProblemConfig, check_against_robot, library_header, load_problem
 from hybridopt.errors import HybridoptError
 from hybridopt.gaitlib import GaitData, write_library
+from hybridopt.library_problem import library_header
 from hybridopt.model.robot import load_robot
+from hybridopt.problem import ProblemConfig, check_against_robot, load_problem
 from hybridopt.solve.cluster import ProblemSpec, task_failure, worker_problem
 from hybridopt.solve.continuation import HEADER, GaitStep, gait_name
 from hybridopt.solve.grid import (
@@ -194,7 +195,7 @@ def run_sweep(
         result.points[task.point] = PointResult(
             task.point, _values(axes, task.point), _label(axes, task.point), parent=task.parent
         )
-    specs = {v: ProblemSpec(c, c.ipopt) for v, c in configs.items()}
+    specs = {v: ProblemSpec(c, c.solve.ipopt) for v, c in configs.items()}
     n_workers = len(client.scheduler_info()["workers"]) if client is not None else 0
     if log:
         print(

@@ -1,7 +1,7 @@
 """Named cost terms: each is ∫ (a squared per-node quantity) dt over a domain, by the trapezoid rule.
 
 A term is a small function of (domain variables, node, context) so adding one means adding one entry to
-:data:`INTEGRANDS` (and its name to ``hybridopt.config.COST_TERMS``). Terms of a transition rather than a domain
+:data:`INTEGRANDS` (and its name to ``hybridopt.problem.COST_TERMS``). Terms of a transition rather than a domain
 (:data:`TRANSITION_TERMS`) are added where the transition is built.
 """
 

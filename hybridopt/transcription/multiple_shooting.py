@@ -19,9 +19,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from hybridopt.config import ProblemConfig
 from hybridopt.model.robot import Robot
 from hybridopt.model.symmetry import mirrored_name
+from hybridopt.problem import ProblemConfig
 from hybridopt.transcription.constraints import DEFAULT_CONSTRAINTS, ConstraintSets, periodic_bound_images
 from hybridopt.transcription.contacts import ContactModel
 from hybridopt.transcription.costs import CostContext, add_domain_costs
@@ -54,7 +54,7 @@ class GaitTranscription:
         self.system = config.system
         self.nlp = NLPBuilder()
         self.params = GaitParameters.create(self.nlp)
-        self.scales = VariableScales.for_problem(config.variable_scaling, robot.mass, robot.effort_limit)
+        self.scales = VariableScales.for_problem(config.solve.variable_scaling, robot.mass, robot.effort_limit)
         self.homotopy_rows: list[tuple[str, int, int]] = []  # (offset parameter, first row, size)
         self.contact_models = {c.name: ContactModel(robot, c) for c in robot.contacts}
         self.layout = NodeLayout(self.contact_models)
@@ -63,7 +63,7 @@ class GaitTranscription:
         self.y_fn, self.ydot_fn = output_functions(robot, config.outputs)
         self.vars = GaitVariables.create(self.nlp, robot, config, self.contact_models, self.scales, virtual_constraints)
         joint_q = [robot.model.idx_qs[robot.model.getJointId(j)] for j in robot.joint_names]
-        posture = np.array([config.guess_pose.get(j, 0.0) for j in robot.joint_names])
+        posture = np.array([config.solve.guess_pose.get(j, 0.0) for j in robot.joint_names])
         self._cost_context = CostContext(robot.actuated_v_index, joint_q, posture)
         self.period_row: int | None = None
         self._build()

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from hybridopt.config import OutputSpec
 from hybridopt.model.robot import Robot
 from hybridopt.model.symbolic import Kinematics
+from hybridopt.problem import OutputSpec
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hybridopt.config import ProblemConfig
 from hybridopt.hybrid import Domain, ResetKind
 from hybridopt.model.robot import Robot
+from hybridopt.problem import ProblemConfig
 from hybridopt.transcription.contacts import ContactModel
 from hybridopt.transcription.nlp_builder import NLPBuilder
 from hybridopt.transcription.scaling import VariableScales

@@ -7,10 +7,11 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from hybridopt.config import ProblemConfig
 from hybridopt.gaitlib import Gait, GaitLibrary
+from hybridopt.library_problem import problem_of
 from hybridopt.model.robot import Robot, load_robot
-from hybridopt.verify import find_robot_file, problem_of
+from hybridopt.problem import ProblemConfig
+from hybridopt.verify import find_robot_file
 
 
 @dataclass
