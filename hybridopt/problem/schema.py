@@ -8,105 +8,46 @@ durations) are in :mod:`hybridopt.problem.load`, which builds the typed configs 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from enum import Enum
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, ClassVar
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
-from pydantic_core import PydanticCustomError
 
-from hybridopt.errors import ConfigError
 from hybridopt.hybrid import GuardKind, ResetKind
 from hybridopt.problem.choices import (
     ColdStart,
     Continuation,
     FrictionModel,
     Integrator,
+    Period,
     StanceSide,
     VariableScaling,
     WarmStart,
 )
+from hybridopt.problem.fields import (
+    Floats,
+    Pair,
+    choice,
+    config_error,
+    expected,
+    invalid,
+    is_number,
+    names,
+    numbers,
+    one_of,
+    unknown_choice,
+)
 from hybridopt.problem.outputs import ANGLES, AXES, OUTPUT_KINDS, unknown_kind_problem
 from hybridopt.problem.specs import COST_TERMS
-
-
-def invalid(problem: str, key: str = "") -> PydanticCustomError:
-    """A problem with the value being validated, or with its sub-key ``key``."""
-    return PydanticCustomError("config", "{problem}", {"problem": problem, "key": key})
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _expected(kind: str, value: Any) -> PydanticCustomError:
-    return invalid(f"expected {kind}, got {type(value).__name__} {value!r}")
-
-
-def _numbers(length: int | None) -> BeforeValidator:
-    def check(value: Any) -> Any:
-        if not isinstance(value, list):
-            raise _expected("list", value)
-        if not all(_is_number(x) for x in value):
-            raise invalid(f"expected a list of numbers, got {value!r}")
-        if length is not None and len(value) != length:
-            raise invalid(f"expected {length} numbers, got {len(value)}")
-        return tuple(float(x) for x in value)
-
-    return BeforeValidator(check)
-
-
-def _names(problem: str) -> BeforeValidator:
-    def check(value: Any) -> Any:
-        if not isinstance(value, list):
-            raise _expected("list", value)
-        if not all(isinstance(x, str) for x in value):
-            raise invalid(problem)
-        return value
-
-    return BeforeValidator(check)
-
-
-def _choice(enum: type[Enum], message: Callable[[str, str], str] | None = None) -> BeforeValidator:
-    """A string that must be a value of ``enum``; ``message(value, choices)`` words the refusal."""
-
-    def check(value: Any) -> Any:
-        if isinstance(value, enum):
-            return value
-        if not isinstance(value, str):
-            raise _expected("str", value)
-        choices = ", ".join(str(e.value) for e in enum)
-        if value not in {e.value for e in enum}:
-            raise invalid(message(value, choices) if message else f"expected one of {choices}, got {value!r}")
-        return enum(value)
-
-    return BeforeValidator(check)
-
-
-def _one_of(values: tuple[str, ...]) -> BeforeValidator:
-    def check(value: Any) -> Any:
-        if not isinstance(value, str):
-            raise _expected("str", value)
-        if value not in values:
-            raise invalid(f"expected one of {', '.join(values)}, got {value!r}")
-        return value
-
-    return BeforeValidator(check)
-
-
-def _unknown(what: str) -> Callable[[str, str], str]:
-    return lambda value, choices: f"unknown {what} {value!r} (expected one of {choices})"
-
-
-Pair = Annotated[tuple[float, float], _numbers(2)]
-Floats = Annotated[tuple[float, ...], _numbers(None)]
 
 
 class Schema(BaseModel):
     """A mapping of a problem file: strict types (an int is a float, a bool is neither), no unknown keys."""
 
     model_config = ConfigDict(strict=True, extra="forbid", frozen=True, populate_by_name=False)
+    # an item of a list (a domain, an output) is refused in other words than a keyed section
+    list_item: ClassVar[bool] = False
 
     @classmethod
     def allowed_keys(cls, data: Mapping[str, Any]) -> set[str]:
@@ -116,7 +57,9 @@ class Schema(BaseModel):
     @classmethod
     def _known_keys(cls, data: Any) -> Any:
         if not isinstance(data, Mapping):
-            raise invalid(f"expected a mapping, got {type(data).__name__}")
+            if cls.list_item:
+                raise invalid(f"expected a mapping, got {type(data).__name__}")
+            raise expected("Mapping", data)
         allowed = cls.allowed_keys(data)
         unknown = sorted(str(k) for k in data if k not in allowed)
         if unknown:
@@ -125,31 +68,34 @@ class Schema(BaseModel):
 
 
 class ExitSchema(Schema):
-    guard: Annotated[GuardKind | None, _choice(GuardKind, _unknown("guard"))] = None
+    guard: Annotated[GuardKind | None, choice(GuardKind, unknown_choice("guard"))] = None
     contact: str | None = None
-    reset: Annotated[ResetKind, _choice(ResetKind, _unknown("reset"))]
+    reset: Annotated[ResetKind, choice(ResetKind, unknown_choice("reset"))]
     contacts: list[str] | None = None
 
 
 class DomainSchema(Schema):
+    list_item = True
     name: str
-    contacts: Annotated[list[str], _names("expected a list of contact names")]
+    contacts: Annotated[list[str], names("expected a list of contact names")]
     duration: Pair
     intervals: int
-    fitted_outputs: Annotated[list[str], _names("expected a list of output names")] = []
-    integrator: Annotated[Integrator | None, _choice(Integrator)] = None
+    fitted_outputs: Annotated[list[str], names("expected a list of output names")] = []
+    integrator: Annotated[Integrator | None, choice(Integrator)] = None
     exit: ExitSchema
 
 
 class OutputSchema(Schema):
     """One output: ``kind`` decides which of the other keys it needs (:data:`OUTPUT_KINDS`)."""
 
+    list_item = True
+
     kind: str
     name: str | None = None
     joint: str | None = None
     frame: str | None = None
-    axis: Annotated[str | None, _one_of(AXES)] = None
-    angle: Annotated[str | None, _one_of(ANGLES)] = None
+    axis: Annotated[str | None, one_of(AXES)] = None
+    angle: Annotated[str | None, one_of(ANGLES)] = None
 
     @classmethod
     def allowed_keys(cls, data: Mapping[str, Any]) -> set[str]:
@@ -190,14 +136,14 @@ class ClearanceSchema(Schema):
 class LateralSpacingSchema(Schema):
     contact: str
     min: float
-    side: Annotated[StanceSide, _choice(StanceSide, lambda v, c: f"the stance side: 'left' or 'right', got {v!r}")] = (
+    side: Annotated[StanceSide, choice(StanceSide, lambda v, c: f"the stance side: 'left' or 'right', got {v!r}")] = (
         StanceSide.LEFT
     )
 
 
 class TouchdownSchema(Schema):
     max_horizontal_speed: float | None = None
-    vertical_speed: Annotated[tuple[float, float] | None, _numbers(2)] = None
+    vertical_speed: Annotated[tuple[float, float] | None, numbers(2)] = None
     max_angular_speed: float | None = None
 
     @field_validator("max_horizontal_speed")
@@ -278,19 +224,19 @@ class GuessSchema(Schema):
     @classmethod
     def _angles(cls, pose: dict[str, Any]) -> dict[str, Any]:
         for key, value in pose.items():
-            if not _is_number(value):
+            if not is_number(value):
                 raise invalid(f"expected a joint angle in radians, got {value!r}", str(key))
         return pose
 
 
 def _cost_weights(value: Any) -> Any:
     if not isinstance(value, Mapping):
-        raise _expected("Mapping", value)
+        raise expected("Mapping", value)
     unknown = sorted(str(k) for k in value if k not in COST_TERMS)
     if unknown:
         raise invalid(f"unknown key (allowed: {', '.join(sorted(COST_TERMS))})", unknown[0])
     for key, weight in value.items():
-        if not _is_number(weight):
+        if not is_number(weight):
             raise invalid(f"expected float, got {type(weight).__name__} {weight!r}", str(key))
     weights = {str(k): float(w) for k, w in value.items()}
     if any(w < 0 for w in weights.values()):
@@ -300,19 +246,22 @@ def _cost_weights(value: Any) -> Any:
 
 def _interval_counts(value: Any) -> Any:
     if not isinstance(value, Mapping):
-        raise _expected("Mapping", value)
+        raise expected("Mapping", value)
     for key, count in value.items():
-        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+        if not isinstance(count, int) or isinstance(count, bool):
+            raise invalid(f"expected int, got {type(count).__name__} {count!r}", str(key))
+        if count < 1:
             raise invalid(f"a number of intervals: expected an integer >= 1, got {count!r}", str(key))
     return dict(value)
 
 
 def _period(value: Any) -> Any:
-    if isinstance(value, bool) or not (isinstance(value, str | int | float)):
-        raise invalid(f"expected one of free, constant or a duration in seconds, got {value!r}")
+    if not isinstance(value, str | int | float):
+        raise expected("str or int or float", value)
+    if isinstance(value, bool) or (isinstance(value, str) and value not in {p.value for p in Period}):
+        choices = ", ".join(p.value for p in Period)
+        raise invalid(f"expected one of {choices} or a duration in seconds, got {value!r}")
     if isinstance(value, str):
-        if value not in ("free", "constant"):
-            raise invalid(f"expected one of free, constant or a duration in seconds, got {value!r}")
         return value
     return float(value)
 
@@ -332,7 +281,7 @@ class ProblemSchema(Schema):
     domains: list[DomainSchema]
     mirror: bool = True
     outputs: OutputsSchema
-    friction: Annotated[FrictionModel, _choice(FrictionModel)] = FrictionModel.PYRAMID
+    friction: Annotated[FrictionModel, choice(FrictionModel)] = FrictionModel.PYRAMID
     clearance: ClearanceSchema | None = None
     output_bounds: dict[str, Pair] = {}
     joint_bounds: dict[str, Pair] = {}
@@ -347,12 +296,12 @@ class ProblemSchema(Schema):
     touchdown: TouchdownSchema | None = None
     self_collision: SelfCollisionSchema | None = None
     standing: str | None = None
-    integrator: Annotated[Integrator, _choice(Integrator)] = Integrator.TRAPEZOIDAL
-    cold_start: Annotated[ColdStart, _choice(ColdStart)] = ColdStart.DIRECT
+    integrator: Annotated[Integrator, choice(Integrator)] = Integrator.TRAPEZOIDAL
+    cold_start: Annotated[ColdStart, choice(ColdStart)] = ColdStart.DIRECT
     relaxed_intervals: Annotated[dict[str, int] | None, BeforeValidator(_interval_counts)] = None
-    warm_start: Annotated[WarmStart, _choice(WarmStart)] = WarmStart.PRIMAL
-    continuation: Annotated[Continuation, _choice(Continuation)] = Continuation.SEQUENTIAL
-    variable_scaling: Annotated[VariableScaling, _choice(VariableScaling)] = VariableScaling.NONE
+    warm_start: Annotated[WarmStart, choice(WarmStart)] = WarmStart.PRIMAL
+    continuation: Annotated[Continuation, choice(Continuation)] = Continuation.SEQUENTIAL
+    variable_scaling: Annotated[VariableScaling, choice(VariableScaling)] = VariableScaling.NONE
 
     @field_validator("ground_margin")
     @classmethod
@@ -360,48 +309,9 @@ class ProblemSchema(Schema):
         return _non_negative_height(value)
 
 
-_TYPE_NAMES = {
-    "float_type": "float",
-    "int_type": "int",
-    "string_type": "str",
-    "bool_type": "bool",
-    "list_type": "list",
-    "dict_type": "Mapping",
-    "model_type": "Mapping",
-    "tuple_type": "list",
-}
-
-
-def _key_path(loc: tuple[int | str, ...], tail: str) -> str:
-    key = ""
-    for part in loc:
-        if isinstance(part, int):
-            key += f"[{part}]"
-        elif not part.startswith(("function-", "nullable", "json-or-python", "lax-or-strict")) and "[" not in part:
-            key = f"{key}.{part}" if key else part
-    if tail:
-        key = key + tail if tail.startswith("[") else (f"{key}.{tail}" if key else tail)
-    return key
-
-
-def _config_error(file: Path, exc: ValidationError) -> ConfigError:
-    """The first of pydantic's errors, worded as the file's key path and its problem."""
-    error = exc.errors(include_url=False)[0]
-    ctx = error.get("ctx") or {}
-    if error["type"] == "config":
-        return ConfigError(file, _key_path(error["loc"], ctx.get("key", "")), ctx["problem"])
-    if error["type"] == "missing":
-        return ConfigError(file, _key_path(error["loc"], ""), "required key is missing")
-    if error["type"] in _TYPE_NAMES:
-        value = error["input"]
-        problem = f"expected {_TYPE_NAMES[error['type']]}, got {type(value).__name__} {value!r}"
-        return ConfigError(file, _key_path(error["loc"], ""), problem)
-    return ConfigError(file, _key_path(error["loc"], ""), error["msg"])
-
-
 def validate_problem(mapping: dict[str, Any], file: Path) -> ProblemSchema:
     """The problem file's mapping, validated against :class:`ProblemSchema`."""
     try:
         return ProblemSchema.model_validate(mapping)
     except ValidationError as exc:
-        raise _config_error(file, exc) from None
+        raise config_error(file, exc) from None
