@@ -77,6 +77,17 @@ def choice(enum: type[Enum], message: Callable[[str, str], str] | None = None) -
     return BeforeValidator(check)
 
 
+def not_null(kind: str) -> BeforeValidator:
+    """An optional key that, when written, holds a ``kind``: a file may leave it out but not write ``null``."""
+
+    def check(value: Any) -> Any:
+        if value is None:
+            raise expected(kind, value)
+        return value
+
+    return BeforeValidator(check)
+
+
 def one_of(values: tuple[str, ...]) -> BeforeValidator:
     """A string that must be one of ``values`` (for keys whose values are no Enum: axes, angles)."""
 

@@ -34,6 +34,7 @@ from hybridopt.problem.fields import (
     invalid,
     is_number,
     names,
+    not_null,
     numbers,
     one_of,
     unknown_choice,
@@ -69,9 +70,9 @@ class Schema(BaseModel):
 
 class ExitSchema(Schema):
     guard: Annotated[GuardKind | None, choice(GuardKind, unknown_choice("guard"))] = None
-    contact: str | None = None
+    contact: Annotated[str | None, not_null("str")] = None
     reset: Annotated[ResetKind, choice(ResetKind, unknown_choice("reset"))]
-    contacts: list[str] | None = None
+    contacts: Annotated[list[str] | None, not_null("list")] = None
 
 
 class DomainSchema(Schema):
@@ -91,9 +92,9 @@ class OutputSchema(Schema):
     list_item = True
 
     kind: str
-    name: str | None = None
-    joint: str | None = None
-    frame: str | None = None
+    name: Annotated[str | None, not_null("str")] = None
+    joint: Annotated[str | None, not_null("str")] = None
+    frame: Annotated[str | None, not_null("str")] = None
     axis: Annotated[str | None, one_of(AXES)] = None
     angle: Annotated[str | None, one_of(ANGLES)] = None
 
@@ -142,9 +143,9 @@ class LateralSpacingSchema(Schema):
 
 
 class TouchdownSchema(Schema):
-    max_horizontal_speed: float | None = None
+    max_horizontal_speed: Annotated[float | None, not_null("float")] = None
     vertical_speed: Annotated[tuple[float, float] | None, numbers(2)] = None
-    max_angular_speed: float | None = None
+    max_angular_speed: Annotated[float | None, not_null("float")] = None
 
     @field_validator("max_horizontal_speed")
     @classmethod
@@ -282,20 +283,20 @@ class ProblemSchema(Schema):
     mirror: bool = True
     outputs: OutputsSchema
     friction: Annotated[FrictionModel, choice(FrictionModel)] = FrictionModel.PYRAMID
-    clearance: ClearanceSchema | None = None
+    clearance: Annotated[ClearanceSchema | None, not_null("Mapping")] = None
     output_bounds: dict[str, Pair] = {}
     joint_bounds: dict[str, Pair] = {}
-    lateral_spacing: LateralSpacingSchema | None = None
+    lateral_spacing: Annotated[LateralSpacingSchema | None, not_null("Mapping")] = None
     costs: Annotated[dict[str, float], BeforeValidator(_cost_weights)] = {"torque": 1.0}
     speeds: Floats
     solver: SolverSchema = SolverSchema()
-    output: str | None = None
+    output: Annotated[str | None, not_null("str")] = None
     guess: GuessSchema = GuessSchema()
     ground_margin: float = 0.0
     period: Annotated[str | float, BeforeValidator(_period)] = "free"
-    touchdown: TouchdownSchema | None = None
-    self_collision: SelfCollisionSchema | None = None
-    standing: str | None = None
+    touchdown: Annotated[TouchdownSchema | None, not_null("Mapping")] = None
+    self_collision: Annotated[SelfCollisionSchema | None, not_null("Mapping")] = None
+    standing: Annotated[str | None, not_null("str")] = None
     integrator: Annotated[Integrator, choice(Integrator)] = Integrator.TRAPEZOIDAL
     cold_start: Annotated[ColdStart, choice(ColdStart)] = ColdStart.DIRECT
     relaxed_intervals: Annotated[dict[str, int] | None, BeforeValidator(_interval_counts)] = None
