@@ -9,7 +9,7 @@ import yaml
 
 from hybridopt.errors import ConfigError
 from hybridopt.model.robot import load_robot
-from hybridopt.problem import check_against_robot, load_problem
+from hybridopt.problem import ColdStart, Continuation, WarmStart, check_against_robot, load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -148,3 +148,14 @@ def test_g1_problem_files_load_with_the_papers_outputs(g1):
     check_against_robot(stand, g1)
     assert [o.name for o in stand.outputs] == [o.name for o in run.outputs]
     assert stand.system.domains[0].contacts == ("left_foot", "right_foot") and not stand.system.mirror
+
+
+def test_how_a_gait_is_found_is_apart_from_what_it_is():
+    """The solve options live in ``config.solve``, as Enums equal to the text of the file."""
+    run = load_problem(ROOT / "robots" / "g1" / "run.yaml")
+    assert run.solve.cold_start is ColdStart.RELAXED and run.solve.cold_start == "relaxed"
+    assert run.solve.continuation is Continuation.SPLIT and run.solve.warm_start is WarmStart.MULTIPLIERS
+    assert run.solve.relaxed_intervals == {"single_support": 8, "flight": 8}
+    assert not any(hasattr(run, name) for name in ("cold_start", "ipopt", "guess_pose", "variable_scaling"))
+    direct = run.with_solve(cold_start=ColdStart.DIRECT)
+    assert direct.solve.cold_start is ColdStart.DIRECT and direct.system == run.system and direct.costs == run.costs
