@@ -69,6 +69,8 @@ class Schema(BaseModel):
 
 
 class ExitSchema(Schema):
+    """How a domain ends: the guard that ends it (with its contact) and the reset into the next."""
+
     guard: Annotated[GuardKind | None, choice(GuardKind, unknown_choice("guard"))] = None
     contact: Annotated[str | None, not_null("str")] = None
     reset: Annotated[ResetKind, choice(ResetKind, unknown_choice("reset"))]
@@ -76,7 +78,10 @@ class ExitSchema(Schema):
 
 
 class DomainSchema(Schema):
+    """One domain of the hybrid system, its keys in the order the loader has always checked them."""
+
     list_item = True
+
     name: str
     contacts: Annotated[list[str], names("expected a list of contact names")]
     duration: Pair
@@ -118,6 +123,8 @@ class OutputSchema(Schema):
 
 
 class OutputsSchema(Schema):
+    """The virtual-constraint outputs and the degree of their Bézier curves."""
+
     degree: int = 5
     items: list[OutputSchema] = Field(alias="list")
 
