@@ -13,15 +13,11 @@ from typing import Any
 
 from hybridopt.errors import ConfigError
 from hybridopt.hybrid import Domain, Guard, GuardKind, HybridSystem, Reset, ResetKind, Transition
+from hybridopt.output_kinds import OUTPUT_KINDS as _KINDS
 from hybridopt.yamlio import Section, load_yaml_mapping, load_yaml_text
 
 # per kind, the keys it needs, in the order of a default output name (tuples: names must not depend on the hash seed)
-OUTPUT_KINDS = {
-    "joint": ("joint",),
-    "com": ("axis",),
-    "frame_position": ("frame", "axis"),
-    "frame_rpy": ("frame", "angle"),
-}
+OUTPUT_KINDS = {name: kind.keys for name, kind in _KINDS.items()}
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
 FRICTION_MODELS = ("pyramid", "cone")

@@ -12,29 +12,13 @@ import pinocchio as pin
 
 from hybridopt.config import OutputSpec
 from hybridopt.model.robot import Robot
-
-AXIS = {"x": 0, "y": 1, "z": 2}
-ANGLE = {"roll": 0, "pitch": 1, "yaw": 2}
+from hybridopt.output_kinds import NumericPoint, kind_of
 
 
 def measure_outputs(robot: Robot, outputs: tuple[OutputSpec, ...], q: np.ndarray, p_ref: np.ndarray) -> np.ndarray:
-    model, data = robot.model, robot.data
-    pin.framesForwardKinematics(model, data, q)
-    com = None
-    values = np.zeros(len(outputs))
-    for i, out in enumerate(outputs):
-        if out.kind == "joint":
-            values[i] = q[model.idx_qs[model.getJointId(out.joint)]]
-        elif out.kind == "com":
-            com = pin.centerOfMass(model, data, q) if com is None else com
-            values[i] = com[AXIS[out.axis]] - p_ref[AXIS[out.axis]]
-        elif out.kind == "frame_position":
-            values[i] = data.oMf[model.getFrameId(out.frame)].translation[AXIS[out.axis]] - p_ref[AXIS[out.axis]]
-        elif out.kind == "frame_rpy":
-            values[i] = pin.rpy.matrixToRpy(data.oMf[model.getFrameId(out.frame)].rotation)[ANGLE[out.angle]]
-        else:
-            raise ValueError(f"unknown output kind {out.kind!r}")
-    return values
+    """y(q) in the order of ``outputs``, each by its kind's numeric evaluation (:mod:`hybridopt.output_kinds`)."""
+    point = NumericPoint.at(robot, q, p_ref)
+    return np.array([kind_of(out).numeric(out, point) for out in outputs], dtype=float)
 
 
 def reference_points(

@@ -1,9 +1,9 @@
 """The virtual-constraint outputs measured on the simulator, batched, with the optimizer's definitions.
 
-Definitions (the problem stored in the library, see ``hybridopt.measured_outputs``): joint outputs are joint
-angles; com and frame_position outputs are world-frame positions relative to the stance foot (in flight: its
-last location, ``p_ref``); frame_rpy outputs are Pinocchio roll/pitch/yaw of the frame. Rates are exact time
-derivatives with ``p_ref`` held fixed. Two additions for the RL task, both identities on a library gait:
+Definitions (the problem stored in the library): each output kind and its batched evaluation are in
+``hybridopt.output_kinds``; positions are relative to the stance foot (in flight: its last location, ``p_ref``),
+and rates are exact time derivatives with ``p_ref`` held fixed. This module lays the outputs out on the
+simulator's sites and joints. Two additions for the RL task, both identities on a library gait:
 
 - the right-stance step measures the mirrored outputs (each frame and joint replaced by its mirror, the right
   sole as stance foot); the reference mirrors its values to match (``OutputLayout.mirror_sign``);
@@ -18,14 +18,11 @@ from functools import cached_property
 
 import torch
 
-from hybridopt.config import OutputSpec
 from hybridopt.model.symmetry import mirrored_name
+from hybridopt.output_kinds import OUTPUT_KINDS, BatchedPoint, OutputKind, Slots, kind_of
 from rl_consumer.backend import SimState
-from rl_consumer.spatial import rpy_from_matrix, rpy_rates, small_matmul, yaw_rotation
+from rl_consumer.spatial import yaw_rotation
 from rl_consumer.task import Task
-
-AXIS = {"x": 0, "y": 1, "z": 2}
-ANGLE = {"roll": 0, "pitch": 1, "yaw": 2}
 
 
 @dataclass
@@ -37,6 +34,7 @@ class OutputLayout:
     frame_sites: torch.Tensor  # [2, F] site of each frame slot, [left stance, right stance]
     joint_qpos: torch.Tensor  # [2, J]
     joint_qvel: torch.Tensor  # [2, J]
+    blocks: tuple[OutputKind, ...]  # the kinds evaluated, in the order of their columns in the feature vector
     index: torch.Tensor  # [n_out] position of each output in the feature vector (see `measure`)
     mirror_sign: torch.Tensor  # [n_out] right-stance value = sign * left-stance value
     is_angle: torch.Tensor  # [n_out] bool: errors wrap to [-pi, pi)
@@ -68,8 +66,8 @@ class OutputLayout:
         swap = robot.spec.symmetry.swap
         stance_frame = robot.contact(task.feet[0]).frame
         swing_frame = robot.contact(task.feet[1]).frame
-        frames = list(dict.fromkeys(o.frame for o in outputs if o.frame))
-        joints = list(dict.fromkeys(o.joint for o in outputs if o.kind == "joint"))
+        slots = Slots.of(outputs)
+        frames, joints = list(slots.frames), list(slots.joints)
         model = robot.model
 
         def qidx(j: str) -> int:
@@ -82,11 +80,10 @@ class OutputLayout:
         jq = [[qidx(j) for j in joints], [qidx(mirrored_name(j, swap)) for j in joints]]
         jv = [[vidx(j) for j in joints], [vidx(mirrored_name(j, swap)) for j in joints]]
         F = len(frames)
-        index, sign, angle = [], [], []
-        for out in outputs:
-            index.append(_feature_index(out, frames, joints, F))
-            sign.append(_mirror_sign(out, robot, qidx))
-            angle.append(out.kind == "frame_rpy")
+        used = {o.kind for o in outputs}
+        blocks = tuple(k for name, k in OUTPUT_KINDS.items() if name in used)
+        offsets = dict(zip([k.name for k in blocks], _offsets([k.width(slots) for k in blocks]), strict=True))
+        index = [offsets[o.kind] + kind_of(o).feature(o, slots) for o in outputs]
         by_name = {(o.kind, o.frame, o.axis or o.angle): i for i, o in enumerate(outputs)}
 
         def pair(kind: str, frame: str) -> tuple[int, int] | None:
@@ -103,9 +100,10 @@ class OutputLayout:
             frame_sites=torch.tensor(sites, dtype=torch.long).reshape(2, F),
             joint_qpos=torch.tensor(jq, dtype=torch.long).reshape(2, len(joints)),
             joint_qvel=torch.tensor(jv, dtype=torch.long).reshape(2, len(joints)),
+            blocks=blocks,
             index=torch.tensor(index, dtype=torch.long),
-            mirror_sign=torch.tensor(sign, dtype=torch.float64),
-            is_angle=torch.tensor(angle, dtype=torch.bool),
+            mirror_sign=torch.tensor([kind_of(o).mirror_sign(o, robot) for o in outputs], dtype=torch.float64),
+            is_angle=torch.tensor([kind_of(o).is_angle for o in outputs], dtype=torch.bool),
             stance_yaw=-1 if yaw.get(stance_frame) is None else int(yaw[stance_frame]),  # type: ignore[arg-type]
             body_xy=torch.tensor(body_xy, dtype=torch.long).reshape(-1, 2),
             swing_xy=torch.tensor(swing_xy, dtype=torch.long).reshape(-1, 2),
@@ -118,27 +116,9 @@ def _groups(body: int, swing: int) -> torch.Tensor:
     return torch.cat((torch.zeros(body, dtype=torch.long), torch.ones(swing, dtype=torch.long)))
 
 
-def _feature_index(out: OutputSpec, frames: list[str], joints: list[str], F: int) -> int:
-    """Feature vector = [com (3) | frame positions (3F) | frame rpy (3F) | joints (J)]."""
-    if out.kind == "com":
-        return AXIS[out.axis]
-    if out.kind == "frame_position":
-        return 3 + 3 * frames.index(out.frame) + AXIS[out.axis]
-    if out.kind == "frame_rpy":
-        return 3 + 3 * F + 3 * frames.index(out.frame) + ANGLE[out.angle]
-    if out.kind == "joint":
-        return 3 + 6 * F + joints.index(out.joint)
-    raise ValueError(f"unknown output kind {out.kind!r}")
-
-
-def _mirror_sign(out: OutputSpec, robot, qidx) -> float:
-    """Reflection about the sagittal plane: y positions, roll and yaw change sign; a joint takes the sign of
-    the robot's mirror map (roll/yaw joints flip)."""
-    if out.kind in ("com", "frame_position"):
-        return -1.0 if out.axis == "y" else 1.0
-    if out.kind == "frame_rpy":
-        return -1.0 if out.angle in ("roll", "yaw") else 1.0
-    return float(robot.mirror.q_sign[qidx(mirrored_name(out.joint, robot.spec.symmetry.swap))])
+def _offsets(widths: list[int]) -> list[int]:
+    """The first column of each block when the blocks are laid side by side."""
+    return [sum(widths[:i]) for i in range(len(widths))]
 
 
 def measure(
@@ -153,20 +133,15 @@ def measure(
     `p_ref` [N, 3] and stance-frame heading [N]; `frame` = yaw_rotation(heading) where the caller has it."""
     side = right.long()  # row of the index maps: 0 left stance, 1 right stance
     sites = layout.frame_sites.index_select(0, side)  # [N, F]
-    rows = torch.arange(len(sites))[:, None]
-    turn_t = yaw_rotation(heading) if frame is None else frame  # row vectors: v' = v @ turnᵀ
-    turn = turn_t.transpose(1, 2)  # [N, 3, 3]: world → stance frame
-    points = torch.cat((state.com_pos[:, None], state.site_pos[rows, sites]), dim=1) - p_ref[:, None]  # [N, 1+F, 3]
-    vel = state.site_vel[rows, sites]  # [N, F, 6] (angular, linear)
-    rates = torch.cat((state.com_vel[:, None], vel[..., 3:], vel[..., :3]), dim=1)  # [N, 1+2F, 3]
-    R = small_matmul(turn[:, None], state.site_rot[rows, sites])
-    rpy = rpy_from_matrix(R)  # [N, F, 3]
-    points, rates = small_matmul(points, turn_t).flatten(1), small_matmul(rates, turn_t)
-    F = sites.shape[1]
-    joints, joint_rates = layout.joint_qpos.index_select(0, side), layout.joint_qvel.index_select(0, side)
-    y_feat = torch.cat((points, rpy.flatten(1), state.qpos.gather(1, joints)), dim=1)
-    yd_feat = torch.cat(
-        (rates[:, : 1 + F].flatten(1), rpy_rates(rpy, rates[:, 1 + F :]).flatten(1), state.qvel.gather(1, joint_rates)),
-        dim=1,
+    point = BatchedPoint(
+        state=state,
+        sites=sites,
+        rows=torch.arange(len(sites))[:, None],
+        joint_qpos=layout.joint_qpos.index_select(0, side),
+        joint_qvel=layout.joint_qvel.index_select(0, side),
+        p_ref=p_ref,
+        turn_t=yaw_rotation(heading) if frame is None else frame,
     )
+    blocks = [kind.batched(point) for kind in layout.blocks]
+    y_feat, yd_feat = torch.cat([y for y, _ in blocks], dim=1), torch.cat([yd for _, yd in blocks], dim=1)
     return y_feat.index_select(1, layout.index), yd_feat.index_select(1, layout.index)
