@@ -18,6 +18,7 @@ hybridopt never imports torch unless a batched evaluation is asked for.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
@@ -124,34 +125,38 @@ class Slots:
 
 
 # ------------------------------------------------------------------------------------ the kinds
-class OutputKind:
-    """One kind of output: its problem-file keys and its symbolic, numeric and batched evaluations."""
+class OutputKind(ABC):
+    """One kind of output: its problem-file keys and its symbolic, numeric and batched evaluations (abstract, so a
+    kind that lacks one of them cannot be registered)."""
 
     name: ClassVar[str]
     keys: ClassVar[tuple[str, ...]]  # the keys it needs, in the order of a default output name
     is_angle: ClassVar[bool] = False  # errors of its values wrap to [-π, π)
 
+    @abstractmethod
     def symbolic(self, out: OutputSpec, point: SymbolicPoint) -> ca.SX:
-        raise NotImplementedError
+        """The value as a CasADi expression of the point's configuration and reference point."""
 
+    @abstractmethod
     def numeric(self, out: OutputSpec, point: NumericPoint) -> float:
-        raise NotImplementedError
+        """The value from Pinocchio's kinematics at the point."""
 
+    @abstractmethod
     def batched(self, point: BatchedPoint) -> tuple[torch.Tensor, torch.Tensor]:
         """Values and time derivatives [N, width] of every slot (the reference point held fixed in time)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def width(self, slots: Slots) -> int:
-        raise NotImplementedError
+        """The number of columns of :meth:`batched` for these slots."""
 
+    @abstractmethod
     def feature(self, out: OutputSpec, slots: Slots) -> int:
         """The column of ``out`` in :meth:`batched`."""
-        raise NotImplementedError
 
+    @abstractmethod
     def mirror_sign(self, out: OutputSpec, robot: Robot) -> float:
         """Reflection about the sagittal plane: the mirrored output's value is sign · this one's on the mirrored
         motion."""
-        raise NotImplementedError
 
 
 class Joint(OutputKind):
