@@ -77,11 +77,19 @@ def _pinocchio_state(robot: Robot, frames: list[str], qs: np.ndarray, vs: np.nda
         vel.append([np.concatenate((t.angular, t.linear)) for t in twists])
         com.append(pin.centerOfMass(model, data, q, v).copy())
         com_vel.append(data.vcom[0].copy())
-    t = lambda a: torch.tensor(np.asarray(a), dtype=F64)  # noqa: E731
-    return PinocchioState(t(qs), t(vs), t(pos), t(rot), t(vel), t(com), t(com_vel))
+    return PinocchioState(*(torch.tensor(np.asarray(a), dtype=F64) for a in (qs, vs, pos, rot, vel, com, com_vel)))
 
 
-def _batched(robot, outputs, qs, vs, p_ref, right, heading, turn=None):
+def _batched(
+    robot: Robot,
+    outputs: tuple[OutputSpec, ...],
+    qs: np.ndarray,
+    vs: np.ndarray,
+    p_ref: np.ndarray,
+    right: np.ndarray,
+    heading: torch.Tensor,
+    turn: torch.Tensor | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """y, ẏ [N, n_out] of each output picked from its kind's batched evaluation; the right-stance rows read the
     mirrored frames and joints, as the RL consumer's layout does. ``turn`` rotates the whole state first."""
     swap = robot.spec.symmetry.swap
