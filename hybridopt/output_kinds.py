@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -82,30 +82,21 @@ class NumericPoint:
         return self.robot.data.oMf[self.robot.model.getFrameId(frame)]
 
 
-class BatchedState(Protocol):
-    """The simulator state the batched evaluations read (``rl_consumer.backend.SimState``), world frame."""
-
-    qpos: torch.Tensor  # [N, nq]
-    qvel: torch.Tensor  # [N, nv]
-    site_pos: torch.Tensor  # [N, ns, 3]
-    site_rot: torch.Tensor  # [N, ns, 3, 3]
-    site_vel: torch.Tensor  # [N, ns, 6]: (angular, linear)
-    com_pos: torch.Tensor  # [N, 3]
-    com_vel: torch.Tensor  # [N, 3]
-
-
 @dataclass
 class BatchedPoint:
-    """N simulator states with the slots the outputs use: ``sites`` [N, F] is the simulator site of each frame
-    slot, ``joint_qpos``/``joint_qvel`` [N, J] the qpos/qvel column of each joint slot (per row, so a row can
-    measure the mirrored outputs), ``rows`` [N, 1] the row numbers that index sites with them, ``p_ref`` [N, 3]
-    the reference point and ``turn_t`` [N, 3, 3] = Rz(ψ): row vectors v @ turn_t are in the heading frame."""
+    """N simulator states read at the slots the outputs use, world frame: the frames' positions [N, F, 3],
+    rotations [N, F, 3, 3] and velocities [N, F, 6] (angular, linear), the COM's position and velocity [N, 3], the
+    joints' positions and velocities [N, J]; ``p_ref`` [N, 3] the reference point and ``turn_t`` [N, 3, 3] = Rz(ψ):
+    row vectors v @ turn_t are in the heading frame. Whoever builds it picks the sites and joints of each row, so
+    a row can measure the mirrored outputs."""
 
-    state: BatchedState
-    sites: torch.Tensor
-    rows: torch.Tensor
-    joint_qpos: torch.Tensor
-    joint_qvel: torch.Tensor
+    frame_pos: torch.Tensor
+    frame_rot: torch.Tensor
+    frame_vel: torch.Tensor
+    com_pos: torch.Tensor
+    com_vel: torch.Tensor
+    joint_pos: torch.Tensor
+    joint_vel: torch.Tensor
     p_ref: torch.Tensor
     turn_t: torch.Tensor
 
@@ -169,7 +160,7 @@ class Joint(OutputKind):
         return point.q[_q_index(point.robot, out.joint)]
 
     def batched(self, point: BatchedPoint) -> tuple[torch.Tensor, torch.Tensor]:
-        return point.state.qpos.gather(1, point.joint_qpos), point.state.qvel.gather(1, point.joint_qvel)
+        return point.joint_pos, point.joint_vel
 
     def width(self, slots: Slots) -> int:
         return len(slots.joints)
@@ -201,9 +192,8 @@ class Com(_Position):
     def batched(self, point: BatchedPoint) -> tuple[torch.Tensor, torch.Tensor]:
         from rl_consumer.spatial import small_matmul
 
-        s, turn_t = point.state, point.turn_t
-        position, velocity = (s.com_pos - point.p_ref)[:, None], s.com_vel[:, None]  # [N, 1, 3]
-        return small_matmul(position, turn_t)[:, 0], small_matmul(velocity, turn_t)[:, 0]
+        position, velocity = (point.com_pos - point.p_ref)[:, None], point.com_vel[:, None]  # [N, 1, 3]
+        return small_matmul(position, point.turn_t)[:, 0], small_matmul(velocity, point.turn_t)[:, 0]
 
     def width(self, slots: Slots) -> int:
         return 3
@@ -225,9 +215,8 @@ class FramePosition(_Position):
     def batched(self, point: BatchedPoint) -> tuple[torch.Tensor, torch.Tensor]:
         from rl_consumer.spatial import small_matmul
 
-        s, rows = point.state, point.rows
-        positions = s.site_pos[rows, point.sites] - point.p_ref[:, None]  # [N, F, 3]
-        velocities = s.site_vel[rows, point.sites][..., 3:]
+        positions = point.frame_pos - point.p_ref[:, None]  # [N, F, 3]
+        velocities = point.frame_vel[..., 3:]
         return small_matmul(positions, point.turn_t).flatten(1), small_matmul(velocities, point.turn_t).flatten(1)
 
     def width(self, slots: Slots) -> int:
@@ -250,10 +239,9 @@ class FrameRpy(OutputKind):
     def batched(self, point: BatchedPoint) -> tuple[torch.Tensor, torch.Tensor]:
         from rl_consumer.spatial import rpy_from_matrix, rpy_rates, small_matmul
 
-        s, rows = point.state, point.rows
         turn = point.turn_t.transpose(1, 2)  # world → heading frame
-        rpy = rpy_from_matrix(small_matmul(turn[:, None], s.site_rot[rows, point.sites]))  # [N, F, 3]
-        omega = small_matmul(s.site_vel[rows, point.sites][..., :3], point.turn_t)
+        rpy = rpy_from_matrix(small_matmul(turn[:, None], point.frame_rot))  # [N, F, 3]
+        omega = small_matmul(point.frame_vel[..., :3], point.turn_t)
         return rpy.flatten(1), rpy_rates(rpy, omega).flatten(1)
 
     def width(self, slots: Slots) -> int:

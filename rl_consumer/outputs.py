@@ -133,12 +133,15 @@ def measure(
     `p_ref` [N, 3] and stance-frame heading [N]; `frame` = yaw_rotation(heading) where the caller has it."""
     side = right.long()  # row of the index maps: 0 left stance, 1 right stance
     sites = layout.frame_sites.index_select(0, side)  # [N, F]
+    rows = torch.arange(len(sites))[:, None]
     point = BatchedPoint(
-        state=state,
-        sites=sites,
-        rows=torch.arange(len(sites))[:, None],
-        joint_qpos=layout.joint_qpos.index_select(0, side),
-        joint_qvel=layout.joint_qvel.index_select(0, side),
+        frame_pos=state.site_pos[rows, sites],
+        frame_rot=state.site_rot[rows, sites],
+        frame_vel=state.site_vel[rows, sites],
+        com_pos=state.com_pos,
+        com_vel=state.com_vel,
+        joint_pos=state.qpos.gather(1, layout.joint_qpos.index_select(0, side)),
+        joint_vel=state.qvel.gather(1, layout.joint_qvel.index_select(0, side)),
         p_ref=p_ref,
         turn_t=yaw_rotation(heading) if frame is None else frame,
     )

@@ -112,14 +112,17 @@ def _batched(
         state.com_pos, state.com_vel = (state.com_pos[:, None] @ Rt)[:, 0], (state.com_vel[:, None] @ Rt)[:, 0]
         p = (p[:, None] @ Rt)[:, 0]
     side = torch.as_tensor(right).long()
+    sites, rows = table.index_select(0, side), torch.arange(len(qs))[:, None]
     c, s = torch.cos(heading), torch.sin(heading)
     z, o = torch.zeros_like(c), torch.ones_like(c)
     point = BatchedPoint(
-        state=state,
-        sites=table.index_select(0, side),
-        rows=torch.arange(len(qs))[:, None],
-        joint_qpos=torch.tensor(qcol).reshape(2, -1).index_select(0, side),
-        joint_qvel=torch.tensor(vcol).reshape(2, -1).index_select(0, side),
+        frame_pos=state.site_pos[rows, sites],
+        frame_rot=state.site_rot[rows, sites],
+        frame_vel=state.site_vel[rows, sites],
+        com_pos=state.com_pos,
+        com_vel=state.com_vel,
+        joint_pos=state.qpos.gather(1, torch.tensor(qcol).reshape(2, -1).index_select(0, side)),
+        joint_vel=state.qvel.gather(1, torch.tensor(vcol).reshape(2, -1).index_select(0, side)),
         p_ref=p,
         turn_t=torch.stack((c, -s, z, s, c, z, z, z, o), dim=-1).unflatten(-1, (3, 3)),
     )
