@@ -13,7 +13,8 @@ joint angle. The batched evaluation also takes a heading ψ and expresses everyt
 a robot that has turned); ψ = 0 is the definition above.
 
 Each evaluation imports its library when it runs, so reading a problem file imports neither CasADi nor torch, and
-hybridopt never imports torch unless a batched evaluation is asked for.
+hybridopt never imports torch unless a batched evaluation is asked for; the batched evaluations run only inside the
+RL consumer and take its batched rotation helpers (``rl_consumer.spatial``), which share the conventions above.
 """
 
 from __future__ import annotations
