@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from hybridopt.batched_spatial import wrap_angle
 from rl_consumer.config import CommandConfig, StraightRunningConfig
-from rl_consumer.spatial import wrap_angle
 
 
 def straight_running(

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from hybridopt.batched_spatial import quat_wxyz_to_matrix, wrap_angle
 from rl_consumer.config import EnvConfig
 from rl_consumer.env import G1RunEnv
-from rl_consumer.spatial import quat_wxyz_to_matrix, wrap_angle
 
 
 @dataclass

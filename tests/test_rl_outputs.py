@@ -164,7 +164,7 @@ def test_rotation_helpers_equal_mujoco_and_torch_matmul():
     broadcast product as torch.matmul for the shapes the env uses (batched, broadcast over a frame axis)."""
     import mujoco
 
-    from rl_consumer.spatial import quat_wxyz_to_matrix, small_matmul
+    from hybridopt.batched_spatial import quat_wxyz_to_matrix, small_matmul
 
     gen = torch.Generator().manual_seed(0)
     q = torch.randn(50, 4, dtype=F64, generator=gen) * 3

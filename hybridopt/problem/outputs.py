@@ -1,16 +1,14 @@
-"""The output kinds a problem file may name, and the keys each kind needs: the one place that lists them."""
+"""The output kinds a problem file may name (from the registry, :mod:`hybridopt.output_kinds`) and the keys each
+kind needs."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hybridopt.output_kinds import OUTPUT_KINDS as _KINDS
+
 # per kind, the keys it needs, in the order of a default output name (tuples: names must not depend on the hash seed)
-OUTPUT_KINDS = {
-    "joint": ("joint",),
-    "com": ("axis",),
-    "frame_position": ("frame", "axis"),
-    "frame_rpy": ("frame", "angle"),
-}
+OUTPUT_KINDS = {name: kind.keys for name, kind in _KINDS.items()}
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
 
