@@ -12,7 +12,10 @@ whatever its name, and a changed library on the server is never confused with th
 from __future__ import annotations
 
 import hashlib
+import json
+import math
 import os
+import struct
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -183,11 +186,17 @@ class LibraryClient:
     def reference(
         self, speed: float, rate: float = 200.0, periods: float = 2.0, interpolate: bool = False
     ) -> dict[str, Any]:
-        """The server's ``/reference``: lists of numbers as numpy arrays (see hybridopt.service.references)."""
-        raw = self._get(
-            "/reference", speed=speed, rate=rate, periods=periods, interpolate=str(bool(interpolate)).lower()
-        ).json()
-        return {k: np.asarray(v) if isinstance(v, list) and k not in _NAMES else v for k, v in raw.items()}
+        """The server's ``/reference`` as numpy arrays (see hybridopt.service.references), asked for in the binary
+        form: the same numbers as the JSON answer, without a decimal conversion of each on both sides."""
+        response = self._get(
+            "/reference",
+            speed=speed,
+            rate=rate,
+            periods=periods,
+            interpolate=str(bool(interpolate)).lower(),
+            format="binary",
+        )
+        return read_binary_reference(response.content)
 
     def fetch(self) -> Path:
         """The library file in the local cache (``<cache>/<sha256>.h5``), downloaded once and checked against
@@ -219,4 +228,18 @@ class LibraryClient:
         return path
 
 
-_NAMES = {"gaits", "domains", "joint_names", "output_names", "contact_names"}
+def read_binary_reference(body: bytes) -> dict[str, Any]:
+    """The fields of a ``/reference?format=binary`` answer: a 4-byte little-endian header length, the JSON header
+    (every field but the arrays, and ``arrays``: each one's dtype, shape and byte offset after the header), then
+    the arrays' bytes. The arrays are writable numpy arrays over one copy of the body."""
+    if len(body) < 4:
+        raise LibraryClientError(f"binary reference of {len(body)} bytes: no header")
+    (length,) = struct.unpack_from("<I", body)
+    if 4 + length > len(body):
+        raise LibraryClientError(f"binary reference: header of {length} bytes in a body of {len(body)}")
+    fields = json.loads(body[4 : 4 + length])
+    data = bytearray(memoryview(body)[4 + length :])
+    for key, spec in fields.pop("arrays").items():
+        dtype, shape = np.dtype(spec["dtype"]), tuple(spec["shape"])
+        fields[key] = np.frombuffer(data, dtype, math.prod(shape), spec["offset"]).reshape(shape)
+    return fields

@@ -237,6 +237,101 @@ def test_reference_of_a_running_library_has_flight(http, served):
     assert np.all(force[~contact] == 0) and np.all(force[contact][:, 2] > 0)
 
 
+def _expected_nodes(lib: GaitLibrary, speed: float, phase: np.ndarray, interpolate: bool, key: str) -> np.ndarray:
+    """A node array at step phases from the reader API and np.interp alone, for any number of domains: each stored
+    gait taken at the same domain and domain phase as the (interpolated or nearest) gait, then blended."""
+    gait = lib.interpolate(speed) if interpolate else lib.nearest(speed)
+    domain, s = gait.domain_phase(phase)
+    if interpolate:
+        i = int(np.clip(np.searchsorted(lib.speeds, speed, side="right") - 1, 0, len(lib) - 2))
+        w = (speed - lib.speeds[i]) / (lib.speeds[i + 1] - lib.speeds[i])
+        parts = [(1 - w, lib.gait(lib.names[i])), (w, lib.gait(lib.names[i + 1]))]
+    else:
+        parts = [(1.0, gait)]
+    total = 0.0
+    for weight, g in parts:
+        dd = np.asarray(g.domain_durations)
+        t = np.concatenate([[0.0], np.cumsum(dd)[:-1]])[domain] + s * dd[domain]
+        values = np.asarray(getattr(g, key)).reshape(len(g.t), -1)
+        sampled = np.stack([np.interp(t, g.t, col) for col in values.T], 1)
+        total = total + weight * sampled.reshape((len(t), *np.shape(getattr(g, key))[1:]))
+    return total
+
+
+@pytest.mark.parametrize("name", ["rabbit_run", "g1_run"])
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_reference_of_two_domains_equals_the_reader_api(http, served, name, interpolate):
+    lib = GaitLibrary.open(served / f"{name}.h5")
+    speed = float(np.mean(lib.speeds[:2])) + 0.013
+    params = {"speed": speed, "rate": 300, "periods": 1.5, "interpolate": str(interpolate).lower()}
+    ref = http.get(f"/libraries/{name}/reference", params=params).json()
+    gait = lib.interpolate(speed) if interpolate else lib.nearest(speed)
+    phase = np.asarray(ref["phase"])
+    assert len(set(ref["domain"])) == 2
+    np.testing.assert_array_equal(ref["domain"], gait.domain_at(phase))
+    for got, expected in zip((ref["outputs"], ref["outputs_dot"]), gait.desired(phase), strict=True):
+        np.testing.assert_allclose(np.asarray(got), expected, rtol=0, atol=1e-12)
+    for key in ("q", "v", "tau"):
+        expected = _expected_nodes(lib, speed, phase, interpolate, key)
+        np.testing.assert_allclose(np.asarray(ref[key]), expected, rtol=0, atol=1e-12, err_msg=key)
+    wrench = _expected_nodes(lib, speed, phase, interpolate, "contact_wrench")
+    np.testing.assert_allclose(np.asarray(ref["contact_force"]), wrench[..., :3], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_binary_reference_is_the_json_one(http, interpolate):
+    from hybridopt.client import read_binary_reference
+
+    params = {"speed": 1.37, "rate": 250, "periods": 3, "interpolate": str(interpolate).lower()}
+    as_json = http.get("/libraries/rabbit_run/reference", params=params)
+    as_binary = http.get("/libraries/rabbit_run/reference", params={**params, "format": "binary"})
+    assert as_binary.status_code == 200 and as_binary.headers["content-type"] == "application/octet-stream"
+    assert len(as_binary.content) < len(as_json.content) / 2
+    expected, got = as_json.json(), read_binary_reference(as_binary.content)
+    assert got.keys() == expected.keys() and got["speed"] == 1.37
+    for key, value in expected.items():
+        if isinstance(got[key], np.ndarray):  # the same numbers bit for bit, and the same kinds (bool, int, float)
+            assert got[key].dtype == np.asarray(value).dtype, key
+            np.testing.assert_array_equal(got[key], np.asarray(value), err_msg=key)
+        else:
+            assert got[key] == value, key
+    got["q"][0, 0] += 1.0  # the arrays are the caller's to change
+
+
+def test_a_kept_answer_is_a_fresh_one(http, served):
+    from hybridopt.service.references import sample_reference
+
+    lib = GaitLibrary.open(served / "g1_run.h5")
+    params = {"speed": 2.0123456789, "rate": 200, "periods": 2, "interpolate": "true"}
+    first = http.get("/libraries/g1_run/reference", params=params)
+    again = http.get("/libraries/g1_run/reference", params=params)  # kept from the first
+    assert again.content == first.content
+    fresh = sample_reference(lib, 2.0123456789, rate=200, periods=2, interpolate=True)
+    answer = again.json()
+    for key, value in fresh.items():
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(np.asarray(answer[key]), value, err_msg=key)
+        else:
+            assert answer[key] == value, key
+    nearby = http.get("/libraries/g1_run/reference", params={**params, "speed": 2.0123456788}).json()
+    assert nearby["speed"] == 2.0123456788 and nearby["outputs"] != answer["outputs"]  # exact speeds, never rounded
+
+
+def test_answer_cache_is_bounded_in_bytes():
+    from hybridopt.service.app import AnswerCache
+
+    cache = AnswerCache(100)
+    cache.put(("a",), b"x" * 40, 40)
+    cache.put(("b",), b"y" * 40, 40)
+    assert cache.get(("a",)) == b"x" * 40  # a is now the most recently used
+    cache.put(("c",), b"z" * 40, 40)
+    assert cache.get(("b",)) is None and cache.get(("a",)) is not None and cache.size == 80 and len(cache) == 2
+    cache.put(("d",), b"w" * 101, 101)  # larger than the whole bound: not kept, nothing dropped for it
+    assert cache.get(("d",)) is None and len(cache) == 2
+    cache.put(("a",), b"v" * 10, 10)  # replaced: its old size no longer counts
+    assert cache.size == 50 and cache.get(("a",)) == b"v" * 10
+
+
 # ------------------------------------------------------------------------------------------------ gaits
 def test_gait_as_json_npz_h5_and_robot_rl(http, served):
     lib = GaitLibrary.open(served / "rabbit_walk.h5")
@@ -283,6 +378,11 @@ def test_bad_requests_are_named_4xx(http):
     response = http.get("/libraries/rabbit_walk/reference", params={"speed": 0.5, "rate": 2000, "periods": 100})
     assert response.status_code == 400 and "samples asked" in response.json()["detail"]
     assert http.get("/libraries/rabbit_walk/reference", params={"speed": "nan"}).status_code in (400, 422)
+    for bad, name in (({"format": "xml"}, "format"), ({"rate": -1}, "rate"), ({"interpolate": "maybe"}, "interpolate")):
+        response = http.get("/libraries/rabbit_walk/reference", params={"speed": 0.5, **bad})
+        assert response.status_code == 400 and response.json()["detail"].startswith(f"{name}: "), bad
+    response = http.get("/libraries/rabbit_walk/reference", params={"speed": 3.0, "format": "binary"})
+    assert response.status_code == 400 and "outside the library's range" in response.json()["detail"]
     assert http.get("/libraries/rabbit_walk/gaits/v9_999").status_code == 404
     for path in ("/libraries/..%2F..%2Fetc%2Fpasswd", "/libraries/rabbit_walk/gaits/..%2F..%2Fg1_run"):
         assert http.get(path).status_code in (400, 404), path

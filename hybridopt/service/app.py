@@ -19,6 +19,8 @@ from typing import Annotated, Any, Literal
 
 import orjson
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
+from fastapi.exception_handlers import request_validation_exception_handler
+from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response, StreamingResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -28,7 +30,7 @@ from pydantic import BaseModel, Field
 from hybridopt.gaitlib import GaitLibraryError
 from hybridopt.service.catalog import BadNameError, Catalog, Entry, UnknownLibraryError, check_name
 from hybridopt.service.events import job_events
-from hybridopt.service.formats import dumps, gait_h5, gait_json, gait_npz
+from hybridopt.service.formats import binary_answer, binary_parts, dumps, gait_h5, gait_json, gait_npz
 from hybridopt.service.jobs import JobLimitError, JobManager, JobRequest, UnknownJobError
 from hybridopt.service.problems import MAX_YAML_BYTES, ProblemError, ProblemTooLargeError, check_speeds, resolve_problem
 from hybridopt.service.references import SamplingError, check_speed, sample_reference
@@ -39,7 +41,7 @@ STATIC = Path(__file__).parent / "static"
 MAX_BODY_BYTES = 2 * MAX_YAML_BYTES  # a job request: the problem text and a few fields
 CHUNK = 64 * 1024
 STREAM_ABOVE = 2 * 2**20  # answers larger than this go out in chunks
-REFERENCE_CACHE = 512
+REFERENCE_CACHE_BYTES = 64 * 2**20  # answers kept, by size: one answer may be tens of MB
 LOOP_SAMPLES = 2000  # references up to this many samples are made on the event loop, longer ones in a thread
 BEARER = HTTPBearer(auto_error=False)
 
@@ -87,6 +89,40 @@ class BodyLimit:
         await self.app(scope, receive, send)
 
 
+class AnswerCache:
+    """Least recently used answers, bounded by their total size in bytes rather than their count (a reference
+    may be a few kB or, at the largest rate and period count, tens of MB). Keyed on a request's exact parameters
+    and the library's sha256, so a kept answer is the one a fresh computation would give."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = max_bytes
+        self.size = 0
+        self._items: OrderedDict[tuple[Any, ...], tuple[Any, int]] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(self, key: tuple[Any, ...]) -> Any:
+        item = self._items.get(key)
+        if item is None:
+            return None
+        self._items.move_to_end(key)
+        return item[0]
+
+    def put(self, key: tuple[Any, ...], value: Any, size: int) -> None:
+        """Keep ``value`` (``size`` bytes), dropping the least recently used answers beyond the bound."""
+        if size > self.max_bytes:
+            return
+        old = self._items.pop(key, None)
+        if old is not None:
+            self.size -= old[1]
+        self._items[key] = (value, size)
+        self.size += size
+        while self.size > self.max_bytes:
+            _, (_, dropped) = self._items.popitem(last=False)
+            self.size -= dropped
+
+
 class _Services:
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
@@ -101,12 +137,17 @@ class _Services:
             max_running=settings.max_running,
             max_queued=settings.max_queued,
         )
-        self.references: OrderedDict[tuple[Any, ...], bytes] = OrderedDict()
+        self.references = AnswerCache(REFERENCE_CACHE_BYTES)
 
     def close(self) -> None:
         self.jobs.close()
         self.catalog.close()
         self.store.close()
+
+
+def _with_speed(body: bytes, speed: float) -> bytes:
+    """A JSON object's bytes with ``"speed"`` as its first member (one copy of the body)."""
+    return b"".join((b'{"speed":', orjson.dumps(speed), b",", memoryview(body)[1:]))
 
 
 def _error(status: int) -> Any:
@@ -115,6 +156,16 @@ def _error(status: int) -> Any:
         return JSONResponse({"detail": str(message)}, status_code=status)
 
     return handler
+
+
+async def _bad_parameters(request: Request, exc: RequestValidationError) -> JSONResponse:
+    """A query or path parameter of the wrong form is a bad request (400) whose detail names each parameter and
+    what it must be; a malformed body keeps FastAPI's 422 with its field-by-field list."""
+    errors = exc.errors()
+    if errors and all(e.get("loc", ("",))[0] in ("query", "path") for e in errors):
+        detail = "; ".join(f"{e['loc'][-1]}: {e['msg']}" for e in errors)
+        return JSONResponse({"detail": detail}, status_code=400)
+    return await request_validation_exception_handler(request, exc)
 
 
 def create_app(settings: Settings) -> FastAPI:
@@ -148,6 +199,7 @@ def create_app(settings: Settings) -> FastAPI:
         (GaitLibraryError, 500),
     ):
         app.add_exception_handler(exc_type, _error(status))
+    app.add_exception_handler(RequestValidationError, _bad_parameters)
 
     def svc() -> _Services:
         return services["s"]
@@ -257,9 +309,15 @@ def create_app(settings: Settings) -> FastAPI:
         rate: Annotated[float, Query(gt=0, le=2000, description="samples per second")] = 200.0,
         periods: Annotated[float, Query(gt=0, le=100, description="stored steps to sample")] = 2.0,
         interpolate: bool = False,
+        format: Annotated[
+            Literal["json", "binary"],
+            Query(description="json, or binary: the same fields with the arrays as raw little-endian bytes"),
+        ] = "json",
     ) -> Response:
         """The reference sampled in time: q, v, τ, outputs, domain and contacts of the nearest gait, or of the gait
         interpolated between the neighbours (``interpolate=true``); equal to the reader API's numbers.
+        ``format=binary``: a 4-byte little-endian header length, a JSON header (the other fields, and for each
+        array its dtype, shape and offset) and the arrays' bytes (``hybridopt.service.formats``).
 
         Served on the event loop (a short burst of numpy and orjson, which a thread hop would only slow down);
         only reading a new or changed library file goes to a thread."""
@@ -270,31 +328,33 @@ def create_app(settings: Settings) -> FastAPI:
         # the nearest gait's reference is the same for every speed nearest to it but for the speed itself, which
         # is written into each answer: kept once per gait
         if interpolate:
-            key: tuple[Any, ...] = (entry.sha256, speed, rate, periods, True)
+            key: tuple[Any, ...] = (entry.sha256, speed, rate, periods, True, format)
         else:
             check_speed(entry.library, speed)
-            key = (entry.sha256, entry.library.nearest(speed).name, rate, periods, False)
-        body = s.references.get(key)
-        if body is not None:
-            s.references.move_to_end(key)
-        else:
+            key = (entry.sha256, entry.library.nearest(speed).name, rate, periods, False, format)
+        cached = s.references.get(key)
+        if cached is None:
 
-            def make() -> bytes:
+            def make() -> Any:
                 ref = sample_reference(entry.library, speed, rate=rate, periods=periods, interpolate=interpolate)
                 if not interpolate:
                     del ref["speed"]
-                return dumps({"library": entry.name, "sha256": entry.sha256, **ref})
+                ref = {"library": entry.name, "sha256": entry.sha256, **ref}
+                return dumps(ref) if format == "json" else binary_parts(ref)
 
             samples = periods * rate * float(entry.library.nearest(speed).step_duration)
-            body = make() if samples <= LOOP_SAMPLES else await asyncio.to_thread(make)  # a long one: not on the loop
-            s.references[key] = body
-            while len(s.references) > REFERENCE_CACHE:
-                s.references.popitem(last=False)
-        if not interpolate:
-            body = b'{"speed":' + orjson.dumps(speed) + b"," + body[1:]
+            cached = make() if samples <= LOOP_SAMPLES else await asyncio.to_thread(make)  # long: not on the loop
+            s.references.put(key, cached, len(cached) if format == "json" else len(cached[1]))
+        if format == "binary":
+            fields, data = cached
+            body = binary_answer(fields if interpolate else {"speed": speed, **fields}, data)
+            media_type = "application/octet-stream"
+        else:
+            body = cached if interpolate else _with_speed(cached, speed)
+            media_type = "application/json"
         if len(body) > STREAM_ABOVE:
-            return _stream(body, "application/json")
-        return Response(body, media_type="application/json")
+            return _stream(body, media_type)
+        return Response(body, media_type=media_type)
 
     @app.get("/libraries/{lib}/gaits/{gait}/plot.png")
     def plot(lib: str, gait: str, kind: Literal["gait", "library"] = "gait") -> Response:

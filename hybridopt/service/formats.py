@@ -1,10 +1,19 @@
 """A gait in the service's download formats: JSON (orjson, numpy arrays written directly), npz (no pickles: strings
 are unicode arrays) and a library file holding that gait alone (written by the library writer, so it validates and
-reads back with the reader API)."""
+reads back with the reader API); and the reference's binary answer.
+
+The binary answer (``/reference?format=binary``) is the JSON answer with its numeric arrays taken out as raw
+little-endian bytes: a 4-byte little-endian length, that many bytes of JSON (every other field, plus ``arrays``:
+each array's ``dtype`` in numpy's notation, ``shape`` and byte ``offset`` in the data that follows), then the
+data, each array starting at a multiple of 8 bytes from the body's start. The numbers are the JSON answer's bit for
+bit; writing and reading them is a copy, where JSON costs a decimal conversion of every float on both sides (and
+npz a zip archive's bookkeeping per array, which for a reference's two dozen small arrays costs more than JSON).
+"""
 
 from __future__ import annotations
 
 import io
+import struct
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -28,6 +37,32 @@ def dumps(value: dict[str, Any]) -> bytes:
         for k, v in value.items()
     }
     return orjson.dumps(ready, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def binary_parts(value: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
+    """The binary answer of ``value`` in two parts: the header's fields (the arrays' entries included) and the
+    arrays' data, so that a field such as the speed can be added per request without copying the data twice."""
+    fields: dict[str, Any] = {}
+    arrays: dict[str, dict[str, Any]] = {}
+    chunks: list[bytes] = []
+    offset = 0
+    for key, v in value.items():
+        if not (isinstance(v, np.ndarray) and v.dtype.kind in "biuf"):
+            fields[key] = v.tolist() if isinstance(v, np.ndarray) else v
+            continue
+        a = np.ascontiguousarray(v, dtype=v.dtype.newbyteorder("<"))
+        arrays[key] = {"dtype": a.dtype.str, "shape": list(a.shape), "offset": offset}
+        data = a.tobytes()
+        chunks.append(data + bytes(-len(data) % 8))
+        offset += len(chunks[-1])
+    return {**fields, "arrays": arrays}, b"".join(chunks)
+
+
+def binary_answer(fields: dict[str, Any], data: bytes) -> bytes:
+    """The body: header length, header (padded with spaces to a multiple of 8 bytes from the start), data."""
+    header = orjson.dumps(fields, option=orjson.OPT_SERIALIZE_NUMPY)
+    header += b" " * (-(4 + len(header)) % 8)
+    return b"".join((struct.pack("<I", len(header)), header, data))
 
 
 def gait_arrays(data: GaitData) -> dict[str, np.ndarray]:

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import functools
 import math
+import weakref
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import yaml
 
+from hybridopt.bezier import bernstein_basis
 from hybridopt.gaitlib import Gait, GaitLibrary
 
 MAX_SAMPLES = 10_000  # a bound on one answer's size, whatever rate and periods ask for
@@ -86,11 +88,47 @@ def _held(problem_yaml: str, contact_names: tuple[str, ...]) -> np.ndarray:
     return held
 
 
-def _node_times(gait: Gait, domain: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """The times in ``gait`` of the points at domain phase ``s`` of domains ``domain``."""
-    dd = np.asarray(gait.data.domain_durations, dtype=float)
-    starts = np.concatenate([[0.0], np.cumsum(dd)[:-1]])
-    return starts[domain] + s * dd[domain]
+@dataclass(frozen=True)
+class _NodeTable:
+    """A stored gait's node arrays side by side in one matrix, so that sampling them is one gather and one blend
+    rather than one per array (the answer is the same number for number: the same operations on each column)."""
+
+    t: np.ndarray  # node times [n]
+    starts: np.ndarray  # each domain's start time [n_d]
+    durations: np.ndarray  # each domain's duration [n_d]
+    values: np.ndarray  # q | v | tau | contact wrench (flattened), [n, k]
+    columns: dict[str, tuple[slice, tuple[int, ...]]]  # each array's columns and its shape per node
+
+
+_TABLES: weakref.WeakKeyDictionary[Gait, _NodeTable] = weakref.WeakKeyDictionary()
+
+
+def _node_table(gait: Gait) -> _NodeTable:
+    """The gait's table, made once per stored gait (a reloaded library has new gaits, so a new table)."""
+    table = _TABLES.get(gait)
+    if table is None:
+        arrays = {key: np.asarray(getattr(gait.data, key), dtype=float) for key in _NODE_KEYS}
+        columns, start = {}, 0
+        for key, values in arrays.items():
+            width = int(np.prod(values.shape[1:], dtype=int))
+            columns[key] = (slice(start, start + width), values.shape[1:])
+            start += width
+        dd = np.asarray(gait.data.domain_durations, dtype=float)
+        table = _NodeTable(
+            t=np.asarray(gait.data.t, dtype=float),
+            starts=np.concatenate([[0.0], np.cumsum(dd)[:-1]]),
+            durations=dd,
+            values=np.concatenate([v.reshape(len(v), -1) for v in arrays.values()], axis=1),
+            columns=columns,
+        )
+        _TABLES[gait] = table
+    return table
+
+
+def _clip(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``np.clip`` for arrays without NaN, as two ufuncs: the same values without np.clip's per-call checks,
+    which cost more than the clipping of a reference's few hundred samples."""
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def _interp_weights(nodes: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -100,24 +138,41 @@ def _interp_weights(nodes: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.nd
     n = len(nodes)
     if n == 1:
         return np.zeros(len(t), dtype=int), np.zeros(len(t))
-    j = np.clip(np.searchsorted(nodes, t, side="right") - 1, 0, n - 2)
+    j = _clip(np.searchsorted(nodes, t, side="right") - 1, 0, n - 2)
     dt = nodes[j + 1] - nodes[j]
     f = np.divide(t - nodes[j], dt, out=np.zeros(len(t)), where=dt > 0)
-    return j, np.clip(f, 0.0, 1.0)
+    return j, _clip(f, 0.0, 1.0)
 
 
 _NODE_KEYS = ("q", "v", "tau", "contact_wrench")
 
 
-def _nodes_at(gait: Gait, domain: np.ndarray, s: np.ndarray) -> dict[str, np.ndarray]:
-    """The node arrays linearly interpolated at the points (domain, domain phase s): every array at once."""
-    j, f = _interp_weights(np.asarray(gait.data.t, dtype=float), _node_times(gait, domain, s))
-    out = {}
-    for key in _NODE_KEYS:
-        values = np.asarray(getattr(gait.data, key), dtype=float)
-        w = f.reshape((-1,) + (1,) * (values.ndim - 1))
-        out[key] = (1.0 - w) * values[j] + w * values[j + 1] if len(values) > 1 else values[j]
-    return out
+def _nodes_at(table: _NodeTable, domain: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The table's rows linearly interpolated at the points (domain, domain phase s) of its gait, [len(s), k]."""
+    j, f = _interp_weights(table.t, table.starts[domain] + s * table.durations[domain])
+    values = table.values
+    if len(values) == 1:
+        return values[j]
+    w = f[:, None]
+    return (1.0 - w) * values[j] + w * values[j + 1]
+
+
+def _desired(gait: Gait, domain: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``gait.desired`` at the points (domain, domain phase s): one matrix product per domain instead of a
+    product and a sum over per-sample copies of the coefficients (equal up to the order of the sums)."""
+    coeffs = np.asarray(gait.data.bezier, dtype=float)  # [n_d, n_out, M + 1]
+    dd = np.asarray(gait.data.domain_durations, dtype=float)
+    degree = coeffs.shape[-1] - 1
+    basis = bernstein_basis(s, degree)
+    lower = bernstein_basis(s, degree - 1) if degree > 0 else None
+    y = np.zeros((len(s), coeffs.shape[1]))
+    ydot = np.zeros_like(y)
+    for d in np.unique(domain):
+        rows = domain == d
+        y[rows] = basis[rows] @ coeffs[d].T
+        if lower is not None:
+            ydot[rows] = (lower[rows] @ (degree * np.diff(coeffs[d], axis=-1)).T) / dd[d]
+    return y, ydot
 
 
 def sample_reference(
@@ -139,15 +194,17 @@ def sample_reference(
     T = float(gait.data.step_duration)
     t = sample_times(T, rate, periods)
     step = np.floor(t / T + 1e-12)
-    phase = np.clip(t / T - step, 0.0, 1.0)
+    phase = _clip(t / T - step, 0.0, 1.0)
     domain, s = gait.domain_phase(phase)
-    y, ydot = gait.desired(phase)
+    y, ydot = _desired(gait, domain, s)
     if pair is None:
-        nodes = _nodes_at(gait, domain, s)
+        table = _node_table(gait)
+        values = _nodes_at(table, domain, s)
     else:
-        lower, upper = _nodes_at(lib.gait(pair.lower), domain, s), _nodes_at(lib.gait(pair.upper), domain, s)
+        table, upper = _node_table(lib.gait(pair.lower)), _node_table(lib.gait(pair.upper))
         w = pair.weight
-        nodes = {key: (1.0 - w) * lower[key] + w * upper[key] for key in _NODE_KEYS}
+        values = (1.0 - w) * _nodes_at(table, domain, s) + w * _nodes_at(upper, domain, s)
+    nodes = {key: values[:, columns].reshape((len(t), *shape)) for key, (columns, shape) in table.columns.items()}
     first = lib.gait(used[0]).data
     contact_names = list(first.contact_names or [])
     held = domain_contacts(lib, contact_names)
