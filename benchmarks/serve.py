@@ -206,11 +206,11 @@ def main() -> int:
             sample = httpx.get(
                 f"{url}/libraries/{args.library}/reference", params={"speed": (lo + hi) / 2}, timeout=SETUP_TIMEOUT
             ).content
-            fast = [m for m in ("httptools", "uvloop") if importlib.util.find_spec(m) is not None]
+            parser = "httptools" if importlib.util.find_spec("httptools") is not None else "h11"
             print(
                 f"{args.clients} client processes x {args.seconds:g} s per kind against {url} ({args.library}; rate "
-                f"200 Hz, 2 periods, random speeds; one JSON answer {len(sample) / 1e3:.0f} kB; server with "
-                f"{' and '.join(fast) or 'neither httptools nor uvloop'}; verification "
+                f"200 Hz, 2 periods, random speeds; one JSON answer {len(sample) / 1e3:.0f} kB; server's HTTP parser "
+                f"{parser}; verification "
                 f"{meta['verification']['state']})"
             )
             load_before = os.getloadavg()

@@ -59,7 +59,12 @@ def serve(
         raise ServeError(f"{robots}: no such robots directory (give --robots DIR)")
     settings = Settings(root.resolve(), robots.resolve(), token, scheduler, workers, max_running, max_queued)
     with directory_lock(root):
-        uvicorn.run(create_app(settings), host=host, port=port, log_level="info", timeout_graceful_shutdown=3)
+        # asyncio's own loop even where uvloop is installed: under concurrent requests for large answers uvloop
+        # left some connections waiting longer (a longer tail of latencies); the HTTP parser is uvicorn's choice,
+        # httptools where installed
+        uvicorn.run(
+            create_app(settings), host=host, port=port, log_level="info", timeout_graceful_shutdown=3, loop="asyncio"
+        )
 
 
 @contextlib.contextmanager
