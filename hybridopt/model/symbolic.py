@@ -3,7 +3,8 @@
 The PyPI ``pin`` wheel ships no ``pinocchio.casadi``, so the optimizer needs its own symbolic dynamics. This module
 implements the few algorithms the transcription uses -- RNEA with external wrenches, frame kinematics, CoM, and the
 Lie-group ``integrate``/``difference`` -- for trees of free-flyer, revolute and prismatic joints, in Pinocchio's
-conventions, so that ``tests/test_symbolic.py`` can hold every function against Pinocchio's numeric algorithms.
+conventions, so that ``tests/hybridopt/model/test_symbolic.py`` can hold every function against Pinocchio's numeric
+algorithms.
 
 Kinematic quantities are computed once per (q, v, a) by :meth:`SymbolicDynamics.kinematics`; frame queries then
 reuse them, which keeps the expanded graphs of a node small.

@@ -2,8 +2,8 @@
 
 A running half-gait is made periodic by relabelling: the state after impact, mirrored about the sagittal (x-z)
 plane with the legs swapped, must equal the initial state. The map is a joint permutation with sign flips plus a
-reflection of the free-flyer; it is an involution, which ``tests/test_robot.py`` checks together with the mirrored
-foot placements.
+reflection of the free-flyer; it is an involution, which ``tests/hybridopt/model/test_robot.py`` checks together
+with the mirrored foot placements.
 """
 
 from __future__ import annotations

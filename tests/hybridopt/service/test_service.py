@@ -1,0 +1,502 @@
+"""``hybridopt serve`` against a live server process on loopback: every endpoint, bad input, jobs (published,
+failed, cancelled, interrupted by a dead server), the client, train.py's served library, and the page in Chromium.
+
+The served directory is a temporary copy of the shipped libraries; jobs solve RABBIT walking gaits (seconds), and a
+job that must still be running when it is stopped or its server killed solves the G1 library (minutes).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from hybridopt.cli import main
+from hybridopt.client import LibraryClient, is_url
+from hybridopt.gaitlib import GaitLibrary
+from hybridopt.service.problems import MAX_YAML_BYTES
+from tests import ROOT
+
+TOKEN = "s3cret-token"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+LIBRARIES = ("rabbit_walk", "rabbit_run", "g1_run")
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """``hybridopt serve DIR`` in its own process on a free loopback port."""
+
+    def __init__(self, directory: Path, *extra: str) -> None:
+        self.directory = directory
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log = open(directory.parent / f"server-{self.port}.log", "w")  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "hybridopt.cli", "serve", str(directory), "--port", str(self.port), *extra],
+            cwd=ROOT,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
+        self.http = httpx.Client(base_url=self.url, timeout=60)
+        deadline = time.monotonic() + 60
+        while True:
+            assert self.proc.poll() is None, (directory.parent / f"server-{self.port}.log").read_text()
+            with contextlib.suppress(httpx.HTTPError):
+                if self.http.get("/health").status_code == 200:
+                    break
+            assert time.monotonic() < deadline, "the server did not answer /health"
+            time.sleep(0.2)
+
+    def stop(self, sig: int = signal.SIGINT) -> int:
+        self.http.close()
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        rc = self.proc.wait(60)
+        self.log.close()
+        return rc
+
+
+def wait_job(http: httpx.Client, job_id: str, states: tuple[str, ...], timeout: float = 120.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while True:
+        job = http.get(f"/jobs/{job_id}").json()
+        if job["state"] in states:
+            return job
+        assert time.monotonic() < deadline, f"job {job_id} still {job['state']}"
+        time.sleep(0.2)
+
+
+def solve_processes(server_pid: int) -> list[int]:
+    """Processes of job solves started by the server ``server_pid`` (its children running solve_job)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        with contextlib.suppress(OSError):
+            cmd = (entry / "cmdline").read_bytes().split(b"\0")
+            if (
+                b"hybridopt.service.solve_job" in cmd
+                and cmd[cmd.index(b"hybridopt.service.solve_job") + 1] == str(server_pid).encode()
+            ):
+                found.append(int(entry.name))
+    return found
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory) -> Path:
+    directory = tmp_path_factory.mktemp("service") / "library"
+    directory.mkdir()
+    for name in LIBRARIES:
+        shutil.copy(ROOT / "library" / f"{name}.h5", directory)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def server(served: Path) -> Iterator[Server]:
+    s = Server(served, "--token", TOKEN, "--max-queued", "1", "--workers", "1")
+    yield s
+    assert s.stop() in (0, 130)
+
+
+@pytest.fixture(scope="module")
+def http(server: Server) -> httpx.Client:
+    return server.http
+
+
+# ------------------------------------------------------------------------------------------------ libraries
+def test_health_and_docs(http):
+    assert http.get("/health").json()["status"] == "ok"
+    assert "/libraries/{lib}/reference" in http.get("/openapi.json").json()["paths"]
+    docs = http.get("/docs")
+    assert docs.status_code == 200 and "/static/vendor/swagger-ui/swagger-ui-bundle.js" in docs.text
+    assert http.get("/static/vendor/swagger-ui/swagger-ui-bundle.js").status_code == 200
+
+
+def test_libraries_list_robot_count_range_sha_and_verification(http, served):
+    deadline = time.monotonic() + 120
+    while True:
+        libs = {lib["name"]: lib for lib in http.get("/libraries").json()}
+        if all(lib["verification"]["state"] != "pending" for lib in libs.values()) or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    assert set(LIBRARIES) <= set(libs)
+    for name in LIBRARIES:
+        path = served / f"{name}.h5"
+        lib = GaitLibrary.open(path)
+        row = libs[name]
+        assert row["robot"] == lib.header.robot and row["gaits"] == len(lib)
+        assert (row["speed_min"], row["speed_max"]) == (lib.speeds[0], lib.speeds[-1])
+        assert row["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+        assert row["verification"]["state"] == "passed", row["verification"]
+        assert row["verification"]["passed"] == row["verification"]["total"] == len(lib) + (lib.standing is not None)
+
+
+def test_metadata_is_the_header(http, served):
+    meta = http.get("/libraries/g1_run").json()
+    lib = GaitLibrary.open(served / "g1_run.h5")
+    assert meta["joint_names"] == list(lib.header.joint_names)
+    assert [o["name"] for o in meta["outputs"]] == list(lib.header.output_names)
+    assert [o["kind"] for o in meta["outputs"]] == list(lib.header.output_kinds)
+    assert meta["domains"] == lib.gait(lib.names[0]).domains
+    assert meta["q_convention"] == lib.header.q_convention
+    assert [g["name"] for g in meta["gait_list"]] == lib.names
+    assert len(meta["effort_limit"]) == len(lib.header.joint_names) and min(meta["effort_limit"]) > 0
+
+
+# ------------------------------------------------------------------------------------------------ reference
+def _expected_reference(lib: GaitLibrary, speed: float, rate: float, periods: float, interpolate: bool) -> dict:
+    """The reference from the reader API alone, for a one-domain library (node time = phase × duration)."""
+    gait = lib.interpolate(speed) if interpolate else lib.nearest(speed)
+    T = gait.step_duration
+    n = int(np.ceil(periods * T * rate - 1e-9))
+    t = np.arange(n) / rate
+    phase = np.clip(t / T - np.floor(t / T + 1e-12), 0, 1)
+    y, ydot = gait.desired(phase)
+    speeds = lib.speeds
+    if interpolate:
+        i = int(np.clip(np.searchsorted(speeds, speed, side="right") - 1, 0, len(speeds) - 2))
+        pairs = [(lib.gait(lib.names[i]), None), (lib.gait(lib.names[i + 1]), None)]
+        w = (speed - speeds[i]) / (speeds[i + 1] - speeds[i])
+        weights = [1 - w, w]
+    else:
+        pairs, weights = [(gait, None)], [1.0]
+    q = sum(wk * np.stack([np.interp(phase * g.step_duration, g.t, col) for col in g.q.T], 1)
+            for wk, (g, _) in zip(weights, pairs, strict=True))  # fmt: skip
+    tau = sum(wk * np.stack([np.interp(phase * g.step_duration, g.t, col) for col in g.tau.T], 1)
+              for wk, (g, _) in zip(weights, pairs, strict=True))  # fmt: skip
+    return {"t": t, "outputs": y, "outputs_dot": ydot, "q": q, "tau": tau, "domain": gait.domain_at(phase)}
+
+
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_reference_equals_the_reader_api(http, served, interpolate):
+    lib = GaitLibrary.open(served / "rabbit_walk.h5")
+    params = {"speed": 0.5123, "rate": 200, "periods": 2, "interpolate": str(interpolate).lower()}
+    ref = http.get("/libraries/rabbit_walk/reference", params=params).json()
+    expected = _expected_reference(lib, 0.5123, 200, 2, interpolate)
+    for key, value in expected.items():
+        np.testing.assert_allclose(np.asarray(ref[key]), value, rtol=0, atol=1e-12, err_msg=key)
+    assert ref["interpolated"] is interpolate and ref["speed"] == 0.5123
+    assert ref["gaits"] == (["v0_450", "v0_550"] if interpolate else ["v0_550"])
+    assert np.asarray(ref["contact"])[:, 0].all() and not np.asarray(ref["contact"])[:, 1].any()  # left stance
+
+
+def test_a_long_reference_is_streamed_and_still_exact(http, served):
+    lib = GaitLibrary.open(served / "rabbit_walk.h5")
+    params = {"speed": 0.7, "rate": 2000, "periods": 10, "interpolate": "true"}
+    with http.stream("GET", "/libraries/rabbit_walk/reference", params=params) as response:
+        chunks = list(response.iter_raw())
+    assert response.status_code == 200 and len(chunks) > 1
+    ref = json.loads(b"".join(chunks))
+    expected = _expected_reference(lib, 0.7, 2000, 10, True)
+    assert len(ref["t"]) == len(expected["t"]) > 7000
+    np.testing.assert_allclose(np.asarray(ref["outputs"]), expected["outputs"], rtol=0, atol=1e-12)
+
+
+def test_reference_of_a_running_library_has_flight(http, served):
+    lib = GaitLibrary.open(served / "rabbit_run.h5")
+    ref = http.get("/libraries/rabbit_run/reference", params={"speed": 1.5, "interpolate": "true"}).json()
+    y, _ = lib.interpolate(1.5).desired(np.asarray(ref["phase"]))
+    again = http.get("/libraries/rabbit_run/reference", params={"speed": 1.31}).json()  # nearest, 1.4's answer
+    assert again["speed"] == 1.31 and again["gait"] == lib.nearest(1.31).name
+    cached = http.get("/libraries/rabbit_run/reference", params={"speed": 1.33}).json()
+    assert cached["speed"] == 1.33 and {**cached, "speed": 1.31} == again
+    np.testing.assert_allclose(np.asarray(ref["outputs"]), y, rtol=0, atol=1e-12)
+    contact, force = np.asarray(ref["contact"]), np.asarray(ref["contact_force"])
+    assert (~contact.any(1)).any(), "no flight phase"
+    assert np.all(force[~contact] == 0) and np.all(force[contact][:, 2] > 0)
+
+
+# ------------------------------------------------------------------------------------------------ gaits
+def test_gait_as_json_npz_h5_and_robot_rl(http, served):
+    lib = GaitLibrary.open(served / "rabbit_walk.h5")
+    g = lib.gait("v0_450")
+    as_json = http.get("/libraries/rabbit_walk/gaits/v0_450").json()
+    for key in ("t", "q", "v", "tau", "contact_wrench", "outputs", "bezier"):
+        np.testing.assert_array_equal(np.asarray(as_json[key]), getattr(g, key), err_msg=key)
+    npz = np.load(io.BytesIO(http.get("/libraries/rabbit_walk/gaits/v0_450", params={"format": "npz"}).content))
+    for key in ("t", "domain_index", "q", "v", "a", "tau", "contact_wrench", "contact_point", "outputs"):
+        np.testing.assert_array_equal(npz[key], getattr(g, key), err_msg=key)
+    assert list(npz["contact_names"]) == g.contact_names
+    response = http.get("/libraries/rabbit_walk/gaits/v0_450", params={"format": "h5"})
+    one = served.parent / "one.h5"
+    one.write_bytes(response.content)
+    single = GaitLibrary.open(one)
+    assert single.names == ["v0_450"]
+    np.testing.assert_array_equal(single.gait("v0_450").q, g.q)
+    zipped = zipfile.ZipFile(io.BytesIO(http.get("/libraries/rabbit_walk/gaits/v0_450?format=robot_rl").content))
+    assert zipped.namelist() == ["rabbit_walk_v0_450.yaml"]
+
+
+def test_library_download_has_the_listed_sha256(http, served):
+    sha = next(lib["sha256"] for lib in http.get("/libraries").json() if lib["name"] == "rabbit_run")
+    response = http.get("/libraries/rabbit_run/library.h5")
+    assert hashlib.sha256(response.content).hexdigest() == sha == response.headers["x-content-sha256"]
+    assert http.get("/libraries/rabbit_run/library.h5", headers={"If-None-Match": f'"{sha}"'}).status_code == 304
+
+
+def test_plots_and_view(http):
+    for params in ({}, {"kind": "library"}):
+        response = http.get("/libraries/rabbit_walk/gaits/v0_450/plot.png", params=params)
+        assert response.status_code == 200 and response.content.startswith(b"\x89PNG")
+    view = http.get("/libraries/rabbit_walk/gaits/v0_450/view")
+    assert view.status_code == 200 and "MeshCat" in view.text
+    assert http.get("/").status_code == 200 and "gait libraries" in http.get("/").text
+
+
+# ------------------------------------------------------------------------------------------------ bad input
+def test_bad_requests_are_named_4xx(http):
+    response = http.get("/libraries/nope")
+    assert response.status_code == 404 and "rabbit_walk" in response.json()["detail"]
+    response = http.get("/libraries/rabbit_walk/reference", params={"speed": 3.0})
+    assert response.status_code == 400 and "outside the library's range" in response.json()["detail"]
+    response = http.get("/libraries/rabbit_walk/reference", params={"speed": 0.5, "rate": 2000, "periods": 100})
+    assert response.status_code == 400 and "samples asked" in response.json()["detail"]
+    assert http.get("/libraries/rabbit_walk/reference", params={"speed": "nan"}).status_code in (400, 422)
+    assert http.get("/libraries/rabbit_walk/gaits/v9_999").status_code == 404
+    for path in ("/libraries/..%2F..%2Fetc%2Fpasswd", "/libraries/rabbit_walk/gaits/..%2F..%2Fg1_run"):
+        assert http.get(path).status_code in (400, 404), path
+    assert http.get("/jobs/nope").status_code == 404
+
+
+def _post(http, body: dict, auth: bool = True) -> httpx.Response:
+    return http.post("/jobs", json=body, headers=AUTH if auth else {})
+
+
+def test_writes_need_the_token(http):
+    assert _post(http, {"problem": "rabbit/walk"}, auth=False).status_code == 401
+    wrong = http.post("/jobs", json={"problem": "rabbit/walk"}, headers={"Authorization": "Bearer wrong"})
+    assert wrong.status_code == 401
+    assert http.delete("/jobs/whatever").status_code == 401
+
+
+def test_bad_problems_are_refused_with_named_errors(http):
+    walk = (ROOT / "robots" / "rabbit" / "walk.yaml").read_text()
+    cases = [
+        ({"problem": "../../etc/passwd"}, 400, "neither a problem name"),
+        ({"problem": "rabbit/nope"}, 400, "no file robots/rabbit/nope.yaml"),
+        ({"problem": "name: x\nrobot: [unclosed\n"}, 400, "not valid YAML"),
+        ({"problem": walk.replace("robot: robot.yaml", "robot: ../g1/robot.yaml"), "robot": "rabbit"}, 400, "'robot'"),
+        ({"problem": walk.replace("robot: robot.yaml", "robot: /etc/passwd"), "robot": "rabbit"}, 400, "'robot'"),
+        ({"problem": walk, "robot": "../rabbit"}, 400, "not a path"),
+        ({"problem": walk.replace("costs:", "costz:"), "robot": "rabbit"}, 400, "costz"),
+        ({"problem": "rabbit/walk", "speeds": [0.45, 0.45]}, 400, "distinct"),
+        ({"problem": "rabbit/walk", "name": "../evil"}, 400, "not a path"),
+        ({"problem": "rabbit/walk", "start_from": "nope"}, 404, "no library"),
+        ({"problem": "x: " + "y" * MAX_YAML_BYTES}, 413, "at most"),
+    ]
+    for body, status, words in cases:
+        response = _post(http, body)
+        assert response.status_code == status, (body.get("problem", "")[:40], response.text)
+        assert words in json.dumps(response.json()["detail"]), (words, response.text)
+
+
+# ------------------------------------------------------------------------------------------------ jobs
+def test_job_solves_verifies_and_publishes(http, served):
+    body = {"problem": "rabbit/walk", "speeds": [0.45, 0.55], "name": "rabbit_job", "start_from": "rabbit_walk"}
+    job = _post(http, body)
+    assert job.status_code == 202
+    job_id = job.json()["id"]
+    events, rows = [], []
+    with http.stream("GET", f"/jobs/{job_id}/events", timeout=120) as stream:
+        kind = None
+        for line in stream.iter_lines():
+            if line.startswith("event: "):
+                kind = line[7:]
+                events.append(kind)
+            elif line.startswith("data: ") and kind == "row":
+                rows.append(json.loads(line[6:]))
+            if kind == "end":
+                break
+    final = http.get(f"/jobs/{job_id}").json()
+    assert final["state"] == "succeeded", final
+    assert [r["speed"] for r in rows] == [0.45, 0.55] and all(r["status"] == "Solve_Succeeded" for r in rows)
+    assert final["rows"] == rows and "state" in events
+    published = GaitLibrary.open(served / "rabbit_job.h5")
+    assert published.names == ["v0_450", "v0_550"]
+    listed = next(lib for lib in http.get("/libraries").json() if lib["name"] == "rabbit_job")
+    assert listed["verification"]["state"] == "passed"
+    assert not any((served / ".jobs").iterdir())
+
+
+def test_failed_job_publishes_nothing_and_names_the_constraints(http, served):
+    walk = (ROOT / "robots" / "rabbit" / "walk.yaml").read_text()
+    text = walk.replace("ipopt: {mu_init: 1.0e-4}", "ipopt: {mu_init: 1.0e-4, max_iter: 3}")
+    job_id = _post(http, {"problem": text, "robot": "rabbit", "speeds": [0.45], "name": "rabbit_fail"}).json()["id"]
+    job = wait_job(http, job_id, ("succeeded", "failed"))
+    assert job["state"] == "failed" and "did not converge" in job["error"]
+    assert job["failures"] and all(f["constraint"] and f["violation"] > 0 for f in job["failures"])
+    assert job["rows"][0]["status"] == "Maximum_Iterations_Exceeded"
+    assert not (served / "rabbit_fail.h5").exists() and not any((served / ".jobs").iterdir())
+
+
+def test_queue_limit_and_a_job_cancelled_midway(http, server, served):
+    """The server takes one running and one queued job (429 beyond); a G1 solve stopped while it runs publishes
+    nothing and leaves no process behind."""
+    running = _post(http, {"problem": "g1/run", "name": "g1_job"}).json()["id"]
+    wait_job(http, running, ("running",), timeout=60)
+    queued = _post(http, {"problem": "g1/run", "name": "g1_job2"}).json()["id"]
+    third = _post(http, {"problem": "g1/run", "name": "g1_job3"})
+    assert third.status_code == 429 and "queued" in third.json()["detail"]
+    assert http.delete(f"/jobs/{queued}", headers=AUTH).json()["state"] == "cancelled"
+    time.sleep(2.0)  # into the solve: its cluster is up and building
+    assert solve_processes(server.proc.pid)
+    http.delete(f"/jobs/{running}", headers=AUTH)
+    job = wait_job(http, running, ("cancelled", "failed", "succeeded"), timeout=60)
+    assert job["state"] == "cancelled" and job["published"] is None
+    assert not (served / "g1_job.h5").exists() and not (served / "g1_job2.h5").exists()
+    assert not any((served / ".jobs").iterdir())
+    assert not solve_processes(server.proc.pid)
+
+
+def test_restart_reports_a_running_job_as_interrupted(tmp_path):
+    directory = tmp_path / "library"
+    directory.mkdir()
+    shutil.copy(ROOT / "library" / "rabbit_walk.h5", directory)
+    first = Server(directory, "--workers", "1")
+    job_id = first.http.post("/jobs", json={"problem": "g1/run", "name": "g1_job"}).json()["id"]
+    wait_job(first.http, job_id, ("running",), timeout=60)
+    time.sleep(1.0)
+    pid = first.proc.pid
+    assert first.stop(signal.SIGKILL) == -signal.SIGKILL
+    deadline = time.monotonic() + 30
+    while solve_processes(pid):  # the solve dies with its server
+        assert time.monotonic() < deadline, "a job's process outlived its killed server"
+        time.sleep(0.2)
+    second = Server(directory)
+    try:
+        job = second.http.get(f"/jobs/{job_id}").json()
+        assert job["state"] == "interrupted" and job["published"] is None
+        assert not (directory / "g1_job.h5").exists() and not (directory / ".jobs").exists()
+    finally:
+        second.stop()
+
+
+def test_off_loopback_needs_a_token(served, capsys):
+    assert main(["serve", str(served), "--host", "0.0.0.0", "--port", str(_free_port())]) == 2
+    assert "--token" in capsys.readouterr().err
+
+
+def test_a_directory_is_served_once(server, served):
+    """A second server of the directory would take the first one's running jobs for a dead server's leftovers."""
+    done = subprocess.run(
+        [sys.executable, "-m", "hybridopt.cli", "serve", str(served), "--port", str(_free_port())],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 2 and "is served already" in done.stderr
+
+
+# ------------------------------------------------------------------------------------------------ client
+def test_client_has_the_reader_api(server, served, tmp_path):
+    lib = GaitLibrary.open(served / "rabbit_walk.h5")
+    with LibraryClient(f"{server.url}/libraries/rabbit_walk", cache_dir=tmp_path) as client:
+        np.testing.assert_array_equal(client.speeds, lib.speeds)
+        assert client.names == lib.names
+        near = client.nearest(0.52)
+        assert near.name == lib.nearest(0.52).name
+        np.testing.assert_array_equal(near.q, lib.nearest(0.52).q)
+        phase = np.linspace(0, 1, 17)
+        for a, b in zip(client.interpolate(0.52).desired(phase), lib.interpolate(0.52).desired(phase), strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        ref = client.reference(0.52, rate=100, periods=1, interpolate=True)
+        np.testing.assert_allclose(ref["outputs"], lib.interpolate(0.52).desired(ref["phase"])[0], atol=1e-12)
+        path = client.fetch()
+        assert path.name == f"{client.sha256}.h5" and GaitLibrary.open(path).names == lib.names
+        assert client.fetch() == path  # cached
+        with pytest.raises(ValueError, match="outside"):
+            client.interpolate(5.0)
+
+
+def test_train_reads_a_served_library(server, monkeypatch, tmp_path):
+    from rl_consumer.train import parse_args
+
+    monkeypatch.setattr("hybridopt.client.DEFAULT_CACHE", tmp_path / "libraries")
+    url = f"{server.url}/libraries/g1_run"
+    assert is_url(url)
+    args = parse_args(["--library", url, "--iterations", "1"])
+    sha = hashlib.sha256((ROOT / "library" / "g1_run.h5").read_bytes()).hexdigest()
+    assert Path(args.library) == tmp_path / "libraries" / f"{sha}.h5"
+
+
+# ------------------------------------------------------------------------------------------------ the page
+def test_page_in_chromium(server, served, tmp_path):
+    """The page lists the libraries, redraws the plots when the slider moves, and follows a RABBIT job to its
+    end; the screenshot goes to HYBRIDOPT_SCREENSHOT when that is set."""
+    if not os.path.exists(CHROMIUM):
+        if os.environ.get("HYBRIDOPT_CI"):
+            pytest.fail(f"{CHROMIUM} is missing (.ci/run installs Debian's chromium)")
+        pytest.skip(f"{CHROMIUM} is missing: apt-get install chromium")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.goto(server.url + "/")
+            page.wait_for_selector("#libraries tbody tr[data-library='rabbit_walk']")
+            page.click("#libraries tbody tr[data-library='rabbit_walk']")
+            page.wait_for_function("window.gaitPage.library === 'rabbit_walk' && window.gaitPage.reference")
+            page.wait_for_function("window.gaitPage.reference.gaits[0] === 'v0_550'")
+            before = page.evaluate("[window.gaitPage.plotted, window.gaitPage.checksum]")
+            page.focus("#speed")
+            for _ in range(30):
+                page.keyboard.press("ArrowRight")
+            page.wait_for_function(
+                f"window.gaitPage.plotted > {before[0]} && window.gaitPage.checksum !== {before[1]} "
+                "&& window.gaitPage.reference.speed > 0.65"
+            )
+            assert page.locator("#plot-outputs canvas").count() == 1
+            assert page.locator("#plot-torques canvas").count() == 1
+            page.fill("#job-speeds", "0.45 0.55")
+            page.fill("#job-name", "rabbit_page")
+            page.fill("#job-token", TOKEN)
+            page.click("#job-submit")
+            page.wait_for_function(
+                "['succeeded', 'failed', 'cancelled'].includes(document.querySelector('#job-status').dataset.state)",
+                timeout=120_000,
+            )
+            assert page.locator("#job-status").get_attribute("data-state") == "succeeded"
+            assert page.locator("#job-rows tbody tr").count() == 2
+            page.wait_for_selector("#libraries tbody tr[data-library='rabbit_page']")
+            page.wait_for_timeout(1500)  # the meshcat page draws its first frames
+            shot = Path(os.environ.get("HYBRIDOPT_SCREENSHOT", tmp_path / "service.png"))
+            page.screenshot(path=str(shot), full_page=True)
+            assert shot.stat().st_size > 10_000
+            page.goto(server.url + "/docs")  # the vendored Swagger UI draws the operations, offline
+            page.get_by_text("/libraries/{lib}/reference", exact=True).wait_for()
+        finally:
+            browser.close()
+    assert (served / "rabbit_page.h5").is_file()

@@ -1,0 +1,163 @@
+"""The continuation graph and its execution on Dask: the graph's shape, the same gaits on a local cluster as in
+one process (bit for bit), the relaxed stage as a task beside the NLP build, failures named by speed, and a
+separately started scheduler and worker reached with --scheduler."""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybridopt.cli import main
+from hybridopt.gaitlib import GaitLibrary
+from hybridopt.problem import ColdStart, Continuation, ProblemConfig
+from hybridopt.solve.cluster import engine
+from hybridopt.solve.graph import SolveTask, chains, continuation_graph, solve_library, solve_on_cluster
+from hybridopt.solve.library import build
+from hybridopt.solve.nlp import SolveError
+from hybridopt.transcription.multiple_shooting import GaitTranscription
+from tests import ROOT
+
+RUN = ROOT / "robots" / "rabbit" / "run.yaml"
+WALK = ROOT / "robots" / "rabbit" / "walk.yaml"
+WALK_SPEEDS = [0.35, 0.45, 0.55, 0.65, 0.75, 0.85]
+ATTRIBUTES = ("q", "v", "tau", "bezier", "domain_durations")
+
+
+@pytest.fixture(scope="module")
+def client():
+    """One local cluster of two workers for the module: starting one costs seconds."""
+    with engine(n_workers=2) as c:
+        yield c
+
+
+def test_the_graph_lists_parents_first_in_the_problems_chains():
+    speeds = [3.0 - 0.1 * i for i in range(20)]
+    rest = list(enumerate(speeds))[1:]
+    assert chains("split", rest) == [rest[:10], rest[10:]]  # the slower and shorter half second
+    assert chains("split", rest[:4]) == [rest[:2], rest[2:4]]
+    assert [[i for i, _ in c] for c in chains("interleaved", rest[:5])] == [[2, 4], [1, 3, 5]]
+    assert chains("sequential", rest) == [rest] and chains("split", rest[:1]) == [rest[:1]]
+    tasks = continuation_graph(speeds, "split")
+    assert sorted(t.index for t in tasks) == list(range(20))
+    assert tasks[0] == SolveTask(0, 3.0, None, 0)
+    seen: set[int] = set()
+    for task in tasks:
+        assert task.parent is None or task.parent in seen
+        seen.add(task.index)
+    # the second chain starts from the first gait in one long step, then walks at the library's steps
+    around = [(t.index, t.parent, t.lane) for t in tasks if t.index in (10, 11, 12)]
+    assert around == [(10, 9, 0), (11, 0, 1), (12, 11, 1)]
+    assert [t.parent for t in continuation_graph(speeds[:3])] == [None, 0, 1]
+    assert continuation_graph([]) == []
+
+
+def _walk(kind: str) -> tuple[ProblemConfig, GaitTranscription]:
+    _, config, tr = build(WALK)
+    config = config.with_solve(continuation=Continuation(kind))
+    tr.config = config  # the NLP does not depend on it
+    return config, tr
+
+
+def _rows(text: str) -> list[str]:
+    return [line.split()[0] for line in text.splitlines() if line.strip()[:1].isdigit() and "Solve" in line]
+
+
+def _same(a, b) -> None:
+    assert list(a.gaits) == list(b.gaits)
+    for name, gait in a.gaits.items():
+        for attribute in ATTRIBUTES:
+            np.testing.assert_array_equal(getattr(gait, attribute), getattr(b.gaits[name], attribute), err_msg=name)
+    assert a.iterations == b.iterations
+
+
+@pytest.mark.parametrize("kind", ["split", "interleaved", "sequential"])
+def test_a_local_cluster_gives_the_serial_library_bit_for_bit(client, kind):
+    """Each worker builds the NLP itself; the gaits are those one process gives, the table in speed order."""
+    config, tr = _walk(kind)
+    serial = solve_library(tr, WALK_SPEEDS, config.solve.ipopt, log=None)
+    log = io.StringIO()
+    distributed, side = solve_on_cluster(client, config, WALK_SPEEDS, config.solve.ipopt, log=log)
+    assert side is None
+    _same(distributed, serial)
+    assert _rows(log.getvalue()) == [f"{s:.3f}" for s in WALK_SPEEDS]
+    assert distributed.build_time_s > 0 and distributed.n_variables == tr.nlp.n_variables
+
+
+def test_two_chains_run_on_two_workers_and_a_chain_on_one(client):
+    """Dask's locality would keep every task on the first gait's worker: each chain is hinted onto its own."""
+    from distributed import get_task_stream
+
+    for kind, n_workers in (("split", 2), ("sequential", 1)):
+        config, _ = _walk(kind)
+        with get_task_stream(client) as stream:
+            solve_on_cluster(client, config, WALK_SPEEDS, config.solve.ipopt, log=None)
+        warm = {r["worker"] for r in stream.data if str(r["key"]).startswith("_warm")}
+        assert len(warm) == n_workers, (kind, warm)
+
+
+def test_the_relaxed_stage_is_a_task_beside_the_build_and_changes_nothing(client):
+    robot, config, _ = build(RUN)
+    config = config.with_solve(cold_start=ColdStart.RELAXED)
+    tr = GaitTranscription(robot, config)
+    speeds = [1.6, 1.4]
+    serial_log, log = io.StringIO(), io.StringIO()
+    serial = solve_library(tr, speeds, log=serial_log)
+    distributed, _ = solve_on_cluster(client, config, speeds, log=log)
+    _same(distributed, serial)
+    assert "in a worker beside the NLP build" in log.getvalue()
+    assert "in a worker" not in serial_log.getvalue() and serial_log.getvalue().count("relaxed start") == 1
+    assert distributed.relaxed_stage_s > 0.0 and distributed.relaxed_iterations == serial.relaxed_iterations
+
+
+def test_a_failure_names_its_speed(client):
+    """The second chain holds 6 m/s, which cannot be walked: the error names it."""
+    config, _ = _walk("interleaved")
+    speeds = [0.35, 6.0, 0.45, 0.55]
+    with pytest.raises(SolveError, match=r"gait at speed 6\.0 m/s did not converge"):
+        solve_on_cluster(client, config, speeds, config.solve.ipopt, log=None)
+
+
+def test_scheduler_address_solves_on_a_separately_started_cluster(tmp_path: Path, capsys):
+    """`dask scheduler` and `dask worker` started on loopback (as the README shows), then `solve --scheduler` and
+    `sweep --scheduler`."""
+    scheduler_file = tmp_path / "scheduler.json"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    scheduler = subprocess.Popen(
+        [*dask, "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file", str(scheduler_file)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    worker = None
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-dashboard"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        out = tmp_path / "walk.h5"
+        code = main(["solve", str(WALK), "-o", str(out), "--speeds", "0.45", "0.55", "--scheduler", address])
+        assert code == 0, capsys.readouterr().err
+        assert GaitLibrary.open(out).names == ["v0_450", "v0_550"]
+        assert "0.550 Solve_Succeeded" in capsys.readouterr().out
+        sweep = tmp_path / "sweep"
+        code = main(["sweep", str(WALK), "--grid", "speed=0.45,0.55", "-o", str(sweep), "--scheduler", address])
+        assert code == 0, capsys.readouterr().err
+        assert GaitLibrary.open(sweep / "rabbit_walk.h5").names == ["v0_450", "v0_550"]
+        assert "1 worker(s)" in capsys.readouterr().out
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                process.terminate()
+                process.wait(timeout=30)
