@@ -383,9 +383,19 @@ def test_period_constant_changes_speed_through_the_step_length(tmp_path: Path, p
 
 
 def test_free_period_family_changes_its_cadence(run_library: Path):
+    """Without the ``period`` key each gait finds its own half-gait duration: the 1.4 and 1.8 m/s gaits differ by
+    more than 1 %, so verify's period check would reject this family as a ``period: constant`` one, at the 1.8 m/s
+    gait only, and accepts it as the free family it is."""
     library = GaitLibrary.open(run_library)
-    durations = [library.gait(n).step_duration for n in library.names]
-    assert abs(durations[0] - durations[-1]) > 1e-3, durations
+    gaits = [library.gait(n).data for n in library.names]
+    assert [g.speed for g in gaits] == pytest.approx([1.4, 1.8])
+    durations = [g.step_duration for g in gaits]
+    assert abs(durations[1] - durations[0]) > 0.01 * durations[0], durations
+    config = load_problem(RUN)
+    for period, rejected in [("constant", [False, True]), ("free", [False, False])]:
+        checks = [GaitCheck(n, g.speed) for n, g in zip(library.names, gaits, strict=True)]
+        check_library_period(dataclasses.replace(config, period=period, speeds=(1.4, 1.8)), gaits, checks)
+        assert [bool(c.failures) for c in checks] == rejected, period
 
 
 def test_relaxed_start_of_a_constant_period_library_is_the_free_one(tmp_path: Path, rabbit):

@@ -7,7 +7,10 @@ papermill does.
 
 from __future__ import annotations
 
+import base64
 import json
+import re
+import struct
 import sys
 from pathlib import Path
 
@@ -52,6 +55,21 @@ def _images(nb: nbformat.NotebookNode) -> int:
     return sum("image/png" in o.get("data", {}) for c in nb.cells if c.cell_type == "code" for o in c.outputs)
 
 
+def _cells_missing_figures(nb: nbformat.NotebookNode) -> list[str]:
+    """The code cells that do not show one PNG per ``show(...)`` call in their source, each at least 100 pixels
+    wide and high: the notebooks show every figure through that helper."""
+    missing = []
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        calls = len(re.findall(r"^\s*show\(", cell.source, re.MULTILINE))
+        pngs = [base64.b64decode(o["data"]["image/png"]) for o in cell.outputs if "image/png" in o.get("data", {})]
+        sizes = [struct.unpack(">II", png[16:24]) for png in pngs if png.startswith(b"\x89PNG\r\n\x1a\n")]
+        if len(pngs) != calls or len(sizes) != calls or any(min(size) < 100 for size in sizes):
+            missing.append(cell.source.splitlines()[0])
+    return missing
+
+
 def test_continuation_sweep_notebook(kernel_specs):
     # the walking problem at two speeds: a cold start and a warm start in about a second; a 3 x 2 sweep on two
     # workers
@@ -63,7 +81,8 @@ def test_continuation_sweep_notebook(kernel_specs):
     text = _text(nb)
     assert text.count("Solve_Succeeded") == 2 and "2 gaits ['v0_550', 'v0_650']" in text
     assert "6 of 6 gaits solved" in text and "'rabbit_walk_period0.4.h5', 'rabbit_walk_period0.45.h5'" in text
-    assert _images(nb) >= 5  # progress, solution family, library and gait figures, the sweep's heat maps
+    assert _images(nb) == 5  # progress, solution family, library and gait figures, the sweep's heat maps
+    assert _cells_missing_figures(nb) == []
 
 
 def test_g1_library_notebook(kernel_specs):
@@ -71,4 +90,5 @@ def test_g1_library_notebook(kernel_specs):
     expected = "g1_run.h5" if (ROOT / "library/g1_run.h5").exists() else "rabbit_run.h5"
     text = _text(nb)
     assert f"{expected}: robot" in text and "peak torque" in text
-    assert _images(nb) >= 3
+    assert _images(nb) == 3  # the library's rows, the library figure, the gait figure
+    assert _cells_missing_figures(nb) == []

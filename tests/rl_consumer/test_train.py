@@ -59,9 +59,15 @@ def test_play_evaluates_the_checkpoint_and_exports_onnx(run_dir, tmp_path):
     report = play(run_dir, speeds=speeds, duration_s=1.0, envs_per_speed=1, export_dir=tmp_path, straight=True)
     assert report.checkpoint.name == "model_1.pt"
     assert [r.speed for r in report.results] == speeds
+    full = round(1.0 / load_train_config(run_dir / "model_1.pt").env.sim.policy_dt)  # the second's policy steps
     for r in report.results:
-        assert 0.0 <= r.survival <= 1.0 and 0.0 < r.survival_time_s <= 1.0 + 1e-9
-        assert 0.0 <= r.flight_fraction <= 1.0
+        # one env per speed: it lived a whole number of policy steps, survived iff it lived all of them, and was in
+        # flight on a whole number of those steps
+        steps = r.survival_time_s * full
+        assert steps == pytest.approx(round(steps), abs=1e-9) and 1 <= round(steps) <= full
+        assert r.survival == float(round(steps) == full)
+        flight = r.flight_fraction * round(steps)
+        assert flight == pytest.approx(round(flight), abs=1e-9)
         assert np.isfinite([r.vx_error, r.output_rms, r.mean_V, r.lateral_drift, r.yaw_error]).all()
         assert r.mean_V > 0
     assert report.onnx is not None and report.onnx_max_error is not None and report.onnx_max_error < 1e-5

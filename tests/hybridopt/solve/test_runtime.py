@@ -1,6 +1,7 @@
 """The process-wide settings of the solves do what they claim."""
 
 import os
+import resource
 import subprocess
 import sys
 import textwrap
@@ -43,9 +44,10 @@ def _faults(mode: str) -> int:
 def test_freed_blocks_are_reused_without_page_faults():
     assert retain_freed_memory()  # idempotent: already set by any solve in this process
     default, retained = _faults("default"), _faults("retain")
-    # 9 × 64 MB is 147 000 pages: faulted in every time by default, reused from the heap once retained
-    assert default > 100_000
-    assert retained < 1_000
+    pages = 9 * (64 << 20) // resource.getpagesize()  # the nine blocks' pages
+    # faulted in every time by default (each page once per block), reused from the heap once retained
+    assert default >= 0.9 * pages, (default, pages)
+    assert retained < 0.01 * pages, (retained, pages)
 
 
 def test_casadi_blas_is_held_to_one_thread_whatever_the_environment():

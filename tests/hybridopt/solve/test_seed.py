@@ -43,7 +43,8 @@ def test_a_seeded_solve_converges_in_a_fraction_of_the_cold_iterations(rabbit_so
     tr, solver, cold = rabbit_solved
     x = decision_vector(tr, extract_gait(tr, cold, 0.5))
     again = solver.solve(x, tr.parameters(0.5), seed=True)
-    assert again.objective == pytest.approx(cold.objective, rel=1e-6)
+    assert again.converged and again.objective == pytest.approx(cold.objective, rel=1e-6)
+    np.testing.assert_allclose(again.x, cold.x, atol=1e-6)  # the same gait, not just as cheap a one
     assert again.iterations < cold.iterations / 4
     # IPOPT's cold defaults re-centre the point first and lose most of what the start knew
     assert solver.solve(x, tr.parameters(0.5)).iterations > 2 * again.iterations

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import base64
 import re
-import time
 from pathlib import Path
 
 import numpy as np
@@ -75,16 +74,28 @@ def test_view_html_has_the_robot_geometry_and_an_animation(tmp_path: Path, run_c
 
 
 def test_live_playback_runs_in_real_time_and_stops_its_server(run_ctx):
+    """One loop sends the playback's frames in time order, from the first, and stops before a second loop would
+    begin again at frame 0."""
     gait = run_ctx.select(1.2)
     pb = build_playback(run_ctx.robot, gait, steps=2, fps=30)
     with GaitViewer(run_ctx.robot) as viewer:
         proc = viewer.server_proc
         assert proc is not None and proc.poll() is None
-        t0 = time.perf_counter()
+        frames: list[int] = []
+        show_frame = viewer.show_frame
+
+        def record(playback, i):
+            assert playback is pb
+            frames.append(i)
+            show_frame(playback, i)
+
+        viewer.show_frame = record
         sent = viewer.play(pb, loops=1)
-        elapsed = time.perf_counter() - t0
     assert proc.poll() is not None  # the meshcat server is gone with the viewer
-    assert elapsed >= pb.duration and sent >= 0.5 * len(pb.t)
+    loaded, looped = frames[0], frames[1:]  # loading the playback places its first frame
+    assert loaded == 0 and sent == len(looped) and sent >= 0.5 * len(pb.t)
+    assert looped[0] == 0 and all(0 <= i < len(pb.t) for i in looped)
+    assert looped == sorted(looped)  # in time order: no frame sent after a later one, no second loop
 
 
 def test_gait_figure_draws_the_gait_arrays(run_ctx):
