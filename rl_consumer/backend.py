@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from mujoco.batch import Batch, SimulationError
 
-from rl_consumer.spatial import quat_wxyz_to_matrix
+from hybridopt.batched_spatial import quat_wxyz_to_matrix
 
 _W = mujoco.mjtWarning
 _BAD = [int(w) for w in (_W.mjWARN_BADQACC, _W.mjWARN_BADQPOS, _W.mjWARN_BADQVEL)]

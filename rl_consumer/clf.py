@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from scipy.linalg import solve_continuous_are
 
+from hybridopt.batched_spatial import wrap_angle
 from rl_consumer.config import ClfConfig
-from rl_consumer.spatial import wrap_angle
 
 
 @dataclass

@@ -17,6 +17,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from hybridopt.batched_spatial import small_matmul, yaw_rotation
 from rl_consumer import g1
 from rl_consumer import observations as obs_terms
 from rl_consumer.aot import CompiledStep
@@ -30,7 +31,6 @@ from rl_consumer.randomization import next_push_time, push_velocity, sample_para
 from rl_consumer.reference import Reference, TorchGaitLibrary
 from rl_consumer.resets import initial_states
 from rl_consumer.rewards import RewardInputs, finite_difference, reward_terms
-from rl_consumer.spatial import small_matmul, yaw_rotation
 from rl_consumer.task import Task, load_task
 from rl_consumer.timers import Countdown
 
