@@ -23,7 +23,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from hybridopt.bezier import bezier_derivative_eval, bezier_eval
+from hybridopt.gait_curves import StepCurves, check_interpolable, lerp, speed_bracket
 
 DEFAULT_CACHE = Path(os.environ.get("HYBRIDOPT_CACHE", Path.home() / ".cache" / "hybridopt")) / "libraries"
 _ARRAYS = {"t", "domain_index", "q", "v", "a", "tau", "contact_wrench", "contact_point", "outputs", "outputs_dot"}
@@ -37,14 +37,13 @@ def is_url(text: str | os.PathLike[str]) -> bool:
     return str(text).startswith(("http://", "https://"))
 
 
-class RemoteGait:
-    """A gait as the server gives it, with the evaluation methods of :class:`hybridopt.gaitlib.Gait`."""
+class RemoteGait(StepCurves):
+    """A gait as the server gives it, evaluated as :class:`hybridopt.gaitlib.Gait` is (:mod:`hybridopt.gait_curves`)."""
 
     def __init__(self, name: str, fields: dict[str, Any], interpolated: bool = False) -> None:
         self.name = name
         self.interpolated = interpolated
         self.fields = fields
-        self._ends = np.cumsum(np.asarray(fields["domain_durations"], dtype=float))
 
     def __getattr__(self, key: str) -> Any:
         if key == "fields":
@@ -57,26 +56,6 @@ class RemoteGait:
     def __repr__(self) -> str:
         kind = "interpolated " if self.interpolated else ""
         return f"<{kind}RemoteGait {self.name!r} speed={self.fields['speed']:g} m/s>"
-
-    def domain_phase(self, phase: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        """As ``Gait.domain_phase``: (domain index, domain phase) of step phases (wrapped modulo 1)."""
-        p = np.atleast_1d(np.asarray(phase, dtype=float))
-        p = np.where((p < 0.0) | (p > 1.0), np.mod(p, 1.0), p)
-        t = p * float(self.fields["step_duration"])
-        dd = np.asarray(self.fields["domain_durations"], dtype=float)
-        idx = np.minimum(np.searchsorted(self._ends, t, side="right"), len(dd) - 1)
-        s = np.clip((t - (self._ends[idx] - dd[idx])) / dd[idx], 0.0, 1.0)
-        return idx, s
-
-    def domain_at(self, phase: np.ndarray | float) -> np.ndarray:
-        return self.domain_phase(phase)[0]
-
-    def desired(self, phase: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        """As ``Gait.desired``: outputs and their time derivatives on the gait's Bézier curves."""
-        idx, s = self.domain_phase(phase)
-        coeffs = np.asarray(self.fields["bezier"], dtype=float)[idx]
-        T = np.asarray(self.fields["domain_durations"], dtype=float)[idx][:, None]
-        return bezier_eval(coeffs, s), bezier_derivative_eval(coeffs, s) / T
 
 
 class LibraryClient:
@@ -159,25 +138,16 @@ class LibraryClient:
     def interpolate(self, speed: float) -> RemoteGait:
         """As ``GaitLibrary.interpolate``: the Bézier coefficients, durations and step length blended linearly by
         speed between the neighbouring gaits; no node arrays."""
-        lo_s, hi_s = self._speeds[0], self._speeds[-1]
-        if not lo_s <= speed <= hi_s:
-            raise ValueError(f"speed {speed} m/s outside the library's range [{lo_s}, {hi_s}] m/s")
-        i = int(np.clip(np.searchsorted(self._speeds, speed, side="right") - 1, 0, max(len(self) - 2, 0)))
-        a, b = self.gait(self._names[i]), self.gait(self._names[min(i + 1, len(self) - 1)])
-        if a.domains != b.domains or np.shape(a.bezier) != np.shape(b.bezier):
-            raise ValueError(f"cannot interpolate gaits {a.name!r} and {b.name!r}: domains or Bézier shapes differ")
-        w = 0.0 if b.speed == a.speed else (speed - a.speed) / (b.speed - a.speed)
-
-        def lerp(x: Any, y: Any) -> Any:
-            return (1.0 - w) * np.asarray(x, dtype=float) + w * np.asarray(y, dtype=float)
-
+        i, j, w = speed_bracket(self._speeds, speed)
+        a, b = self.gait(self._names[i]), self.gait(self._names[j])
+        check_interpolable(a, b)
         fields = {
             "speed": float(speed),
-            "step_length": float(lerp(a.step_length, b.step_length)),
-            "step_duration": float(lerp(a.step_duration, b.step_duration)),
+            "step_length": float(lerp(w, a.step_length, b.step_length)),
+            "step_duration": float(lerp(w, a.step_duration, b.step_duration)),
             "domains": list(a.domains),
-            "domain_durations": lerp(a.domain_durations, b.domain_durations),
-            "bezier": lerp(a.bezier, b.bezier),
+            "domain_durations": lerp(w, a.domain_durations, b.domain_durations),
+            "bezier": lerp(w, a.bezier, b.bezier),
             "converged": a.converged and b.converged,
             "solver_status": "interpolated",
         }

@@ -3,9 +3,10 @@
 The layout is a contract between the optimizer, `verify` and the RL consumer (see library/README.md).
 Only numpy and h5py are imported, so anyone can read a library without CasADi or pinocchio.
 
-Writers take an advisory lock on ``OUTPUT.lock`` (:func:`library_lock`): a second writer of the same file fails at
-once with a message naming the first instead of silently replacing its work. Reading a damaged file is a
-:class:`GaitLibraryError` whatever part of it is damaged.
+Writers take the library's lock (:mod:`hybridopt.library_lock`): a second writer of the same file fails at once
+with a message naming the first. Reading a damaged file is a :class:`GaitLibraryError` whatever part of it is
+damaged. A gait's evaluation (domain phase, desired outputs) and the interpolation by speed are
+:mod:`hybridopt.gait_curves`', which the HTTP client shares.
 """
 
 from __future__ import annotations
@@ -15,12 +16,7 @@ import itertools
 import json
 import math
 import os
-import re
-import shlex
-import socket
-import sys
 import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -29,13 +25,15 @@ from typing import Any
 import h5py
 import numpy as np
 
-from hybridopt.bezier import bezier_derivative_eval, bezier_eval
 from hybridopt.errors import HybridoptError  # pure stdlib: keeps the numpy + h5py-only boundary
-
-try:
-    import fcntl
-except ImportError:  # not POSIX: writes are still atomic, but not locked
-    fcntl = None  # type: ignore[assignment]
+from hybridopt.gait_curves import StepCurves, check_interpolable, lerp, speed_bracket
+from hybridopt.library_lock import (  # noqa: F401  (re-exported: the writer's lock is part of this module's API)
+    LibraryWriteError,
+    _remove_stale_temporaries,
+    check_output_path,
+    library_lock,
+    lock_path,
+)
 
 SCHEMA = "hybridopt.gaitlib"
 SCHEMA_VERSION = 1
@@ -80,11 +78,6 @@ _HEADER_ATTRS = (
 
 class GaitLibraryError(HybridoptError, ValueError):
     """A file that is not a readable gait library of this schema and version (the message names the file)."""
-
-
-class LibraryWriteError(HybridoptError, OSError):
-    """A library cannot be written at this path: a directory, a missing or read-only directory, or a file that
-    another process is writing now (the message names it)."""
 
 
 # Exceptions that reading a damaged file raises from inside h5py (a failed read is an OSError, a damaged object
@@ -296,103 +289,6 @@ def _write_gait(group: h5py.Group, g: GaitData) -> None:
             group.create_dataset(key, data=arr)
 
 
-# ----------------------------------------------------------------------------- output: checks, lock, leftovers
-def check_output_path(path: str | os.PathLike[str]) -> Path:
-    """``path`` as a place a library can be written (:class:`LibraryWriteError` if it cannot): not a directory,
-    in an existing directory. Whether that directory is writable shows when the lock file is made
-    (:func:`library_lock`), before any work."""
-    path = Path(path)
-    if path.is_dir():
-        raise LibraryWriteError(f"{path}: is a directory; give the library's file name, e.g. {path / 'gaits.h5'}")
-    if not path.parent.is_dir():
-        raise LibraryWriteError(f"{path}: directory {path.parent} does not exist")
-    return path
-
-
-def lock_path(path: str | os.PathLike[str]) -> Path:
-    path = Path(path)
-    return path.with_name(path.name + ".lock")
-
-
-# locks this process holds: lock file -> [descriptor, depth] (a writer inside a solve that holds the lock)
-_HELD: dict[str, list[int]] = {}
-
-
-@contextlib.contextmanager
-def library_lock(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Hold the advisory lock (``flock``) on ``OUTPUT.lock`` for the block; re-entrant within this process.
-
-    Another process that holds it is named in the :class:`LibraryWriteError` raised at once (what it runs,
-    since when): two writers of one output would otherwise each replace the other's file. The lock file says who
-    holds it and is removed on release; the kernel drops the lock of a process that dies, however it dies."""
-    path = check_output_path(path)
-    lock = lock_path(path)
-    key = str(lock.resolve())
-    if key in _HELD:
-        _HELD[key][1] += 1
-        try:
-            yield path
-        finally:
-            _HELD[key][1] -= 1
-        return
-    fd = _acquire(lock, path)
-    _HELD[key] = [fd, 1]
-    try:
-        yield path
-    finally:
-        del _HELD[key]
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(lock)  # still holding it: a process waiting on the old file finds it gone and retries
-        os.close(fd)
-
-
-def _acquire(lock: Path, path: Path) -> int:
-    while True:
-        try:
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
-        except OSError as e:
-            raise LibraryWriteError(f"{path}: cannot write in {path.parent} ({e.strerror})") from None
-        if fcntl is None:
-            return fd
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = ""
-            with contextlib.suppress(OSError):
-                holder = os.pread(fd, 4096, 0).decode("utf-8", "replace").strip()
-            os.close(fd)
-            raise LibraryWriteError(
-                f"{path} is being written by another process ({holder or 'unknown'}); wait for it to finish, "
-                "or write elsewhere (-o)"
-            ) from None
-        # the last holder removes the file on release: a lock taken on a file no longer at that name is no lock
-        try:
-            current = os.stat(lock).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            current = False
-        if current:
-            break
-        os.close(fd)
-    command = " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "python"
-    since = datetime.now().astimezone().isoformat(timespec="seconds")
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since {since}: {command}\n".encode(), 0)
-    return fd
-
-
-def _remove_stale_temporaries(path: Path) -> list[Path]:
-    """The temporary files of ``path``'s earlier writes that were killed before they could remove them (a
-    writer holds the lock, so none of them is being written now)."""
-    pattern = re.compile(rf"\.{re.escape(path.name)}\.[a-z0-9_]{{8}}\.tmp")
-    removed = []
-    for entry in os.scandir(path.parent):
-        if pattern.fullmatch(entry.name) and entry.is_file(follow_symlinks=False):
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(entry.path)
-                removed.append(Path(entry.path))
-    return removed
-
-
 def write_library(
     path: str | os.PathLike[str],
     header: LibraryHeader,
@@ -467,7 +363,7 @@ def _read_gait(group: h5py.Group) -> GaitData:
     )
 
 
-class Gait:
+class Gait(StepCurves):
     """One gait plus the evaluation the RL consumer needs.
 
     `phase` is the phase over the whole step in [0, 1] (time t = phase * step_duration); values outside [0, 1]
@@ -479,7 +375,6 @@ class Gait:
         self.name = name
         self.data = data
         self.interpolated = interpolated
-        self._ends = np.cumsum(np.asarray(data.domain_durations, dtype=float))
 
     def __getattr__(self, key: str) -> Any:
         if key == "data":  # not yet set (e.g. during unpickling): avoid infinite recursion
@@ -489,28 +384,6 @@ class Gait:
     def __repr__(self) -> str:
         kind = "interpolated " if self.interpolated else ""
         return f"<{kind}Gait {self.name!r} speed={self.data.speed:g} m/s domains={self.data.domains}>"
-
-    def domain_phase(self, phase: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        """(domain index [len], domain phase s in [0, 1] [len]) of step phases; a boundary between domains
-        belongs to the later one, phase 1.0 to the last."""
-        p = np.atleast_1d(np.asarray(phase, dtype=float))
-        p = np.where((p < 0.0) | (p > 1.0), np.mod(p, 1.0), p)
-        t = p * self.data.step_duration
-        dd = np.asarray(self.data.domain_durations, dtype=float)
-        idx = np.minimum(np.searchsorted(self._ends, t, side="right"), len(dd) - 1)
-        s = np.clip((t - (self._ends[idx] - dd[idx])) / dd[idx], 0.0, 1.0)
-        return idx, s
-
-    def domain_at(self, phase: np.ndarray | float) -> np.ndarray:
-        """Domain index [len] of each step phase."""
-        return self.domain_phase(phase)[0]
-
-    def desired(self, phase: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        """Desired outputs y_d [len, n_out] and their TIME derivatives ydot_d = (dB/ds) / T_domain."""
-        idx, s = self.domain_phase(phase)
-        coeffs = np.asarray(self.data.bezier, dtype=float)[idx]
-        T = np.asarray(self.data.domain_durations, dtype=float)[idx][:, None]
-        return bezier_eval(coeffs, s), bezier_derivative_eval(coeffs, s) / T
 
 
 class GaitLibrary:
@@ -628,27 +501,17 @@ class GaitLibrary:
         step_duration (and speed). The returned Gait has no node data (t, q, v, a, tau, contacts, outputs are
         None), objective and max_constraint_violation are NaN, and solver_status is "interpolated".
         """
-        lo_s, hi_s = self._speeds[0], self._speeds[-1]
-        if not lo_s <= speed <= hi_s:
-            raise ValueError(f"speed {speed} m/s outside the library's range [{lo_s}, {hi_s}] m/s")
-        i = int(np.clip(np.searchsorted(self._speeds, speed, side="right") - 1, 0, max(len(self) - 2, 0)))
-        na, nb = self._names[i], self._names[min(i + 1, len(self) - 1)]
-        a, b = self._gaits[na].data, self._gaits[nb].data
-        if a.domains != b.domains or np.shape(a.bezier) != np.shape(b.bezier):
-            raise ValueError(f"cannot interpolate gaits {na!r} and {nb!r}: domains or Bézier shapes differ")
-        w = 0.0 if b.speed == a.speed else (speed - a.speed) / (b.speed - a.speed)
-
-        def lerp(x: Any, y: Any) -> Any:
-            return (1.0 - w) * np.asarray(x, dtype=float) + w * np.asarray(y, dtype=float)
-
+        i, j, w = speed_bracket(self._speeds, speed)
+        a, b = self._gaits[self._names[i]], self._gaits[self._names[j]]
+        check_interpolable(a, b)
         data = replace(
-            a,
+            a.data,
             speed=float(speed),
-            step_length=float(lerp(a.step_length, b.step_length)),
-            step_duration=float(lerp(a.step_duration, b.step_duration)),
+            step_length=float(lerp(w, a.step_length, b.step_length)),
+            step_duration=float(lerp(w, a.step_duration, b.step_duration)),
             domains=list(a.domains),
-            domain_durations=lerp(a.domain_durations, b.domain_durations),
-            bezier=lerp(a.bezier, b.bezier),
+            domain_durations=lerp(w, a.domain_durations, b.domain_durations),
+            bezier=lerp(w, a.bezier, b.bezier),
             converged=a.converged and b.converged,
             solver_status="interpolated",
             iterations=0,
