@@ -1,4 +1,4 @@
-"""Self-collision numbers behind the README's tables, measured in this run.
+"""Self-collision numbers behind the tables of docs/self_collision.md, measured in this run.
 
 1. The shipped G1 library: least link clearance per gait (coal on the URDF meshes) and the pair, and the time
    the check adds to `hybridopt verify`.

@@ -224,8 +224,8 @@ def relaxed_config(config: ProblemConfig, period: float | None = None) -> Proble
     rounding of a start that hard problems are sensitive to). Without the touchdown bounds: like the curves they
     shape a motion the stage has yet to find, and the full G1 problem started from a stage that had them did not
     converge in its iteration cap. Without the self_collision rows either: the spheres, larger than the meshes,
-    push the stage's arms away from a motion the full problem then has to find its way back to (README,
-    "Self-collision and URDF checks")."""
+    push the stage's arms away from a motion the full problem then has to find its way back to
+    (docs/self_collision.md)."""
     return dataclasses.replace(
         config,
         period=Period.FREE if period is None else period,

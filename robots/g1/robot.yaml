@@ -57,7 +57,7 @@ actuators:
 
 # Self-collision (hybridopt verify): every pair of links with collision meshes is checked, except links joined by a
 # joint. The shipped running library was solved before self-collision was checked, and at the fast end of its
-# speed range the right hand passes into the torso's mesh (README, "Self-collision"); the tolerance admits that
+# speed range the right hand passes into the torso's mesh (docs/self_collision.md); the tolerance admits that
 # depth until the library is re-solved with self_collision constraints on that pair, then returns to the default.
 collision:
   tolerance: 0.02

@@ -1,7 +1,7 @@
 # run.yaml with every link clear of the others: the hands kept off the torso and the pelvis by self_collision rows,
 # the upper arms off the torso by the shoulder-roll bounds, and a standing pose whose hands hang clear of the hips.
 # Not yet the shipped library: the shipped policy was trained on run.yaml's, and runs on this one only once
-# retrained (README, "Self-collision and URDF checks").
+# retrained (docs/self_collision.md).
 # Unitree G1 running library: half-gait = single support (left stance) → take-off → flight → impact of the right
 # foot + left/right relabelling, periodic. The paper's 27 outputs, 5th-degree Bézier per domain, positions relative
 # to the stance foot (in flight: its last location). Speeds solved fastest first, each warm-started from the last.

@@ -1,4 +1,4 @@
-"""The promises of README's "Reliability" section on the optimizer's side (issue 30): a stop request stops a solve
+"""The promises of docs/reliability.md on the optimizer's side (issue 30): a stop request stops a solve
 and leaves the old library; workers and the viewer's server die with their parent; the output is checked, locked,
 merged into and cleaned up; damaged libraries and pointless arguments are named errors; the viewer listens on
 loopback only, and a page needs no server at all."""

@@ -1,4 +1,4 @@
-"""The promises of README's "Reliability" section on the trainer's side (issue 30): a checkpoint that would run code
+"""The promises of docs/reliability.md on the trainer's side (issue 30): a checkpoint that would run code
 is refused unread; train.py leaves no run directory when it cannot start; bad arguments and foreign libraries are
 one named line, exit 2, before anything is built."""
 

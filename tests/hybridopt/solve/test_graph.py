@@ -125,7 +125,7 @@ def test_a_failure_names_its_speed(client):
 
 
 def test_scheduler_address_solves_on_a_separately_started_cluster(tmp_path: Path, capsys):
-    """`dask scheduler` and `dask worker` started on loopback (as the README shows), then `solve --scheduler` and
+    """`dask scheduler` and `dask worker` started on loopback (as docs/solving.md shows), then `solve --scheduler` and
     `sweep --scheduler`."""
     scheduler_file = tmp_path / "scheduler.json"
     dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
