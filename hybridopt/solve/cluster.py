@@ -37,8 +37,14 @@ from hybridopt.problem import ProblemConfig, check_against_robot
 if TYPE_CHECKING:
     from hybridopt.solve.continuation import ContinuationProblem
 
-# the environment of a local cluster's worker processes: every BLAS a solve may load on one thread
-WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+# the environment a local cluster's worker processes start with (set before they are spawned: glibc reads
+# MALLOC_ARENA_MAX once, at the first allocation). Every BLAS a solve may load on one thread. One malloc arena: a
+# Dask worker runs its tasks in a thread of its pool, and a thread other than the main one allocates from an arena
+# of its own, whose heaps glibc maps in pieces of at most 64 MiB and gives back to the OS as they empty, so MUMPS's
+# large workspaces were mapped and faulted in again at every factorization (the trim and mmap thresholds that
+# :func:`hybridopt.solve.runtime.retain_freed_memory` sets hold for the main arena only). With one arena every
+# thread allocates from the main heap, as the solve does in a process of its own (`benchmarks/solve.py --engine`)
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MALLOC_ARENA_MAX": "1"}
 # built problems a worker keeps: enough for the problems of a sweep that meet on one worker, while a long-lived
 # cluster given other problems does not grow without bound
 PROBLEMS_KEPT = 8
@@ -141,7 +147,12 @@ def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterat
     cluster = None
     client = None
     try:
-        with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+        spawn_env = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
+        settings = {
+            "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+            "distributed.nanny.pre-spawn-environ": spawn_env,
+        }
+        with dask.config.set(settings):
             cluster = _local_cluster(n_workers)
         client = Client(cluster)
         client.register_plugin(SolveWorkerPlugin(os.getpid()))
@@ -161,6 +172,5 @@ def _local_cluster(n_workers: int | None) -> LocalCluster:
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0",  # its HTTP server (health, metrics) on loopback, any free port
         scheduler_kwargs={"dashboard": False},
-        env=WORKER_ENV,
         silence_logs=DASK_LOG_LEVEL,
     )

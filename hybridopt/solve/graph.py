@@ -8,7 +8,8 @@ The numerics of a step are :mod:`hybridopt.solve.continuation`'s; this module on
 Two executions of the same graph, giving the same gaits bit for bit (each task sees only its parent's solution):
 :func:`solve_library` walks it in this process, with one NLP build; :func:`solve_on_cluster` submits it to Dask
 distributed (:mod:`hybridopt.solve.cluster`), where each worker builds the problem once. There the relaxed cold
-start's first stage is a task of its own, solved on one worker while another builds the NLP, and each chain is
+start's first stage is a task of its own, solved on one worker while another builds the NLP (on a worker without
+a lane where there is one, so that every lane's build starts at once), and each chain is
 hinted onto a worker of its own (a loose restriction: a chain whose worker is gone runs elsewhere), since Dask's
 locality alone would keep every chain on the worker that solved the first gait. The other lanes' NLP builds are
 pinned to their workers (a build elsewhere builds nothing the lane can use, and an idle worker would steal it
@@ -245,9 +246,10 @@ def solve_on_cluster(
     futures: list[Future] = []
     try:
         stage = None
-        if relaxed and start is None and speeds:  # beside lane 0's build, on the next lane's worker
+        if relaxed and start is None and speeds:  # beside lane 0's build: on a worker without a lane, if any
+            stage_worker = n_lanes if len(workers) > n_lanes else min(1, n_lanes)
             stage = client.submit(
-                _relaxed_stage, spec, speeds[0], pure=False, priority=PRIORITY_STAGE, **worker_of(min(1, n_lanes))
+                _relaxed_stage, spec, speeds[0], pure=False, priority=PRIORITY_STAGE, **worker_of(stage_worker)
             )
             futures.append(stage)
         builds = [  # lane 0's is awaited (its sizes head the table); nothing waits on the others

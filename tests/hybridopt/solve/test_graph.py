@@ -116,6 +116,56 @@ def test_the_relaxed_stage_is_a_task_beside_the_build_and_changes_nothing(client
     assert distributed.relaxed_stage_s > 0.0 and distributed.relaxed_iterations == serial.relaxed_iterations
 
 
+def test_with_a_worker_to_spare_the_relaxed_stage_runs_beside_every_lanes_build():
+    """Two lanes on three workers: the stage goes to the worker without a lane, so neither lane's build waits."""
+    from distributed import get_task_stream
+
+    _, config, _ = build(RUN)
+    config = config.with_solve(cold_start=ColdStart.RELAXED, continuation=Continuation("split"))
+    with engine(n_workers=3) as three, get_task_stream(three) as stream:
+        solve_on_cluster(three, config, [1.6, 1.5, 1.4], log=None)
+    ran_on = {}
+    for record in stream.data:
+        ran_on.setdefault(str(record["key"]).split("-")[0], set()).add(record["worker"])
+    assert len(ran_on["_build"]) == 2 and len(ran_on["_relaxed_stage"]) == 1
+    assert ran_on["_relaxed_stage"].isdisjoint(ran_on["_build"])
+
+
+def test_a_workers_tasks_allocate_from_the_main_heap(client):
+    """Tasks run in a thread of the worker's pool; with one malloc arena (WORKER_ENV) that thread allocates from
+    the main heap, whose trim and mmap thresholds the NLP build raises, not from an arena of its own."""
+
+    def heaps_after_allocating() -> int:  # defined here: sent to the worker by value
+        import ctypes
+        import ctypes.util
+        import os
+        import tempfile
+
+        libc = ctypes.CDLL(ctypes.util.find_library("c"))
+        if not hasattr(libc, "malloc_info"):
+            return 0
+        libc.fopen.restype = ctypes.c_void_p
+        libc.fopen.argtypes = [ctypes.c_char_p, ctypes.c_char_p]
+        libc.fclose.argtypes = [ctypes.c_void_p]
+        libc.malloc_info.argtypes = [ctypes.c_int, ctypes.c_void_p]
+        blocks = [bytearray(1 << 20) for _ in range(64)]  # 64 MiB from malloc, in this thread's arena
+        fd, path = tempfile.mkstemp()
+        os.close(fd)
+        stream = libc.fopen(path.encode(), b"w")
+        libc.malloc_info(0, stream)
+        libc.fclose(stream)
+        with open(path) as f:
+            text = f.read()
+        os.unlink(path)
+        del blocks
+        return text.count("<heap nr=")
+
+    heaps = client.submit(heaps_after_allocating, pure=False).result()
+    if heaps == 0:
+        pytest.skip("no glibc malloc_info here")
+    assert heaps == 1
+
+
 def test_a_failure_names_its_speed(client):
     """The second chain holds 6 m/s, which cannot be walked: the error names it."""
     config, _ = _walk("interleaved")
