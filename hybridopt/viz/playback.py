@@ -1,10 +1,11 @@
 """A gait as a motion to watch: K steps at uniform frame times, the mirrored steps appended.
 
 A library stores one (left-stance) step; a full gait period is two steps, the second being the first mirrored and
-moved forward by the step length. Periodicity says ``Mirror(q_N) = q_0 + L eₓ`` (see ``verify._check_periodicity``),
-so step ``i`` is ``Mirror^i(q_k) + i L eₓ`` for the stored nodes ``q_k``, and the steps join without a jump. Node
-times are not uniform (domains of different lengths, repeated nodes at impacts), so frames are interpolated on the
-configuration manifold with ``pin.interpolate``. Kept free of meshcat so tests and figures can use it directly.
+moved forward by the step length. Periodicity says ``Mirror(q_N) = q_0 + L eₓ`` (see
+``verify_checks._check_periodicity``), so step ``i`` is ``Mirror^i(q_k) + i L eₓ`` for the stored nodes ``q_k``, and
+the steps join without a jump. Node times are not uniform (domains of different lengths, repeated nodes at impacts),
+so frames are interpolated on the configuration manifold with ``pin.interpolate``. Kept free of meshcat so tests and
+figures can use it directly.
 """
 
 from __future__ import annotations
