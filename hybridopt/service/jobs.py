@@ -45,7 +45,7 @@ from hybridopt.service.verification import parse_verify_output, verify_command
 
 JOBS_DIR = ".jobs"
 STOP_GRACE_S = 15.0
-# a row of the solve's progress table (hybridopt.solve.continuation.HEADER, _row)
+# a row of the solve's progress table (hybridopt.solve.continuation_progress.HEADER, progress_row)
 _ROW = re.compile(
     r"^\s*(?P<speed>\d+\.\d{3})\s+(?P<status>[A-Za-z_]\S*)\s+(?P<iterations>\d+)\s+(?P<time_s>\d+\.\d+)\s+"
     r"(?P<objective>\S+)\s+(?P<max_violation>\S+)\s+(?P<step_length>\S+)\s+(?P<step_duration>\S+)\s*$"
