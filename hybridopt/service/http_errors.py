@@ -1,0 +1,74 @@
+"""How a request's failures become HTTP answers: each error the services raise as its status with the message as
+``detail``, a query or path parameter of the wrong form as a 400 naming it, and a body over the limit as a 413
+before anything reads it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exception_handlers import request_validation_exception_handler
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from hybridopt.gaitlib import GaitLibraryError
+from hybridopt.service.catalog import BadNameError, UnknownLibraryError
+from hybridopt.service.jobs import JobLimitError, UnknownJobError
+from hybridopt.service.problems import ProblemError, ProblemTooLargeError
+from hybridopt.service.references import SamplingError
+from hybridopt.service.renders import NoRobotError
+
+ERROR_STATUS = (
+    (UnknownLibraryError, 404),
+    (UnknownJobError, 404),
+    (BadNameError, 400),
+    (SamplingError, 400),
+    (ProblemTooLargeError, 413),
+    (ProblemError, 400),
+    (JobLimitError, 429),
+    (NoRobotError, 404),
+    (GaitLibraryError, 500),
+)
+
+
+def add_error_handlers(app: FastAPI) -> None:
+    """Answer each error of :data:`ERROR_STATUS` with its status, and bad parameters with a 400."""
+    for exc_type, status in ERROR_STATUS:
+        app.add_exception_handler(exc_type, _error(status))
+    app.add_exception_handler(RequestValidationError, _bad_parameters)
+
+
+class BodyLimit:
+    """413 for a request that announces a body over ``limit`` bytes, before anything reads it (plain ASGI: the
+    decorator middleware would add its cost to every request)."""
+
+    def __init__(self, app: Any, limit: int) -> None:
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] == "http":
+            length = dict(scope["headers"]).get(b"content-length", b"")
+            if length.isdigit() and int(length) > self.limit:
+                detail = f"request body of {int(length)} bytes; at most {self.limit}"
+                await JSONResponse({"detail": detail}, 413)(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def _error(status: int) -> Any:
+    async def handler(request: Request, exc: Exception) -> JSONResponse:
+        message = exc.args[0] if exc.args else type(exc).__name__
+        return JSONResponse({"detail": str(message)}, status_code=status)
+
+    return handler
+
+
+async def _bad_parameters(request: Request, exc: RequestValidationError) -> JSONResponse:
+    """A query or path parameter of the wrong form is a bad request (400) whose detail names each parameter and
+    what it must be; a malformed body keeps FastAPI's 422 with its field-by-field list."""
+    errors = exc.errors()
+    if errors and all(e.get("loc", ("",))[0] in ("query", "path") for e in errors):
+        detail = "; ".join(f"{e['loc'][-1]}: {e['msg']}" for e in errors)
+        return JSONResponse({"detail": detail}, status_code=400)
+    return await request_validation_exception_handler(request, exc)
