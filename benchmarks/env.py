@@ -19,16 +19,18 @@ Links collide as fitted capsules, as in training; `--body-collision meshes` runs
 (a 34 MB model, its physics ~1.5x slower).
 
 By default the env's tensor work runs as graphs compiled ahead of time, as in training (`rl_consumer.aot`: the first
-environment of each size compiles them, or loads them from the cache, outside the timing); `--eager` times it
-without.
+environment of each size compiles them, or loads them from the cache, outside the timing); `--compilers aot torch
+eager` times the same steps compiled ahead of time, by `torch.compile` (its default inductor backend) and eagerly,
+one after the other in the same run, to decide whether ahead-of-time compilation pays for itself.
 
     python benchmarks/env.py [--envs 1 16 64 128] [--steps 50] [--blocks 5] [--library PATH] [--body-collision K]
-                             [--eager]
+                             [--compilers aot torch eager]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import tempfile
 import time
 from pathlib import Path
@@ -37,6 +39,7 @@ import numpy as np
 import torch
 from mujoco.batch import Batch
 
+from rl_consumer import step as mdp
 from rl_consumer.config import DEFAULT_LIBRARY, EnvConfig
 from rl_consumer.env import G1RunEnv
 from rl_consumer.synthetic import cached_synthetic_library
@@ -61,14 +64,20 @@ def sync_params(env: G1RunEnv, twin: Batch) -> None:
         twin.set_const()
 
 
-def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, compile: bool) -> dict[str, float]:
+COMPILERS = ("aot", "torch", "eager")
+
+
+def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, compiler: str) -> dict[str, float]:
     cfg = EnvConfig(num_envs=n)
     cfg.sim.num_threads = threads
-    cfg.sim.compile = compile
+    cfg.sim.compile = compiler != "eager"
     cfg.sim.body_collision = task.body_collision
     if not falls:  # steady state: no episode ends, so no resets (a fallen robot keeps being simulated)
         cfg.terminations.illegal_contact, cfg.terminations.min_base_height = False, -1e9
     env = G1RunEnv(cfg, task=task)
+    if compiler == "torch":  # the env's steps, compiled by torch.compile instead (at their first call, untimed)
+        for step in (mdp.policy_step, mdp.retrack):
+            env._compiled[step.__name__] = torch.compile(functools.partial(step, env.ctx))
     twin = raw_twin(env)
     decimation = env.backend.decimation
     actions = torch.zeros(n, env.num_actions)
@@ -92,7 +101,7 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, comp
             for _ in range(3):
                 env.step(actions)  # warm up: compiles the step's graph
             no_latch = torch.zeros(n, dtype=torch.bool)
-            env._run(env._retrack, env.backend.raw(), no_latch, env._noise_draws())  # the after-reset one too
+            env._run(mdp.retrack, env.state, env.backend.raw(), no_latch, env._noise_draws())  # the after-reset one too
             for _ in range(blocks):
                 spent[0] = t_env = t_raw = 0.0
                 for _ in range(steps):
@@ -134,7 +143,9 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per core)")
     p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
     p.add_argument("--body-collision", default="capsules", choices=BODY_COLLISION, help="link collision geometry")
-    p.add_argument("--eager", action="store_true", help="the env's tensor work run eagerly (not compiled)")
+    p.add_argument("--compilers", nargs="+", default=["aot"], choices=COMPILERS,
+                   help="how the env's tensor work runs: compiled ahead of time (as in training), by torch.compile, "
+                   "eagerly; each is timed in turn")  # fmt: skip
     a = p.parse_args()
     torch.set_num_threads(1)
     library = Path(a.library) if a.library else DEFAULT_LIBRARY
@@ -142,17 +153,19 @@ def main() -> None:
         library = cached_synthetic_library(Path(tempfile.gettempdir()))
     task = load_task(library, body_collision=a.body_collision)
     print(f"G1 running env, 200 Hz physics, decimation 4, zero actions, library {library.name}, "
-          f"{a.body_collision} for the links, tensor work {'eager' if a.eager else 'compiled'}")  # fmt: skip
-    print(f"{'envs':>5} {'episodes':>9} {'raw MuJoCo':>12} {'env':>12} {'overhead':>9} {'= read':>8} {'+ torch':>8}")
-    print(f"{'':>5} {'':>9} {'steps/s':>12} {'steps/s':>12}")
+          f"{a.body_collision} for the links")  # fmt: skip
+    print(f"{'tensor work':>11} {'envs':>5} {'episodes':>9} {'raw MuJoCo':>12} {'env':>12} {'overhead':>9} "
+          f"{'= read':>8} {'+ torch':>8}")  # fmt: skip
+    print(f"{'':>11} {'':>5} {'':>9} {'steps/s':>12} {'steps/s':>12}")
     for falls in (False, True):
         for n in a.envs:
-            r = bench(task, n, a.steps, a.blocks, a.threads, falls, not a.eager)
-            print(
-                f"{n:5d} {'end+reset' if falls else 'no ends':>9} {r['raw']:12.0f} {r['env']:12.0f} "
-                f"{100 * r['overhead']:8.1f}% {100 * r['read']:7.1f}% {100 * r['torch']:7.1f}%",
-                flush=True,
-            )
+            for compiler in a.compilers:
+                r = bench(task, n, a.steps, a.blocks, a.threads, falls, compiler)
+                print(
+                    f"{compiler:>11} {n:5d} {'end+reset' if falls else 'no ends':>9} {r['raw']:12.0f} "
+                    f"{r['env']:12.0f} {100 * r['overhead']:8.1f}% {100 * r['read']:7.1f}% {100 * r['torch']:7.1f}%",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

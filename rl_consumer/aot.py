@@ -1,5 +1,5 @@
-"""Ahead-of-time compiled env steps: a method of the env exported (torch.export, non-strict) and compiled by
-AOTInductor into a shared library, cached on disk.
+"""Ahead-of-time compiled env steps: a pure function of tensors exported (torch.export, non-strict) and compiled
+by AOTInductor into a shared library, cached on disk.
 
 Why not torch.compile: its machinery around each call of the step's graph (guards on ~60 input tensors, a Python
 wrapper that allocates ~70 buffers and ~70 views one call at a time, the replay of the attribute writes) cost
@@ -7,19 +7,19 @@ wrapper that allocates ~70 buffers and ~70 views one call at a time, the replay 
 AOTInductor's runner does all of it in C++: one call with a list of tensors, a list back (~0.3 ms in all after
 the physics, measured beside torch.compile's graph of the same function).
 
-The contract that buys this: the method's *state* (the attributes it reads that change between calls: episode
-clocks, commands, the gait selection, randomized gains) is named, passed in as inputs and, where the method
-assigns it, handed back and assigned again. Every other tensor the method reads is constant for the env's life and
-compiled into the library; so is every Python value (the config). State the method updates in place is updated
-in place by the library too. Inputs must keep the dtype, shape and strides they had when it was compiled (the
-library checks each call: ``AOTI_RUNTIME_CHECK_INPUTS``, set here unless the user set it).
+The contract that buys this: the function is pure. What changes between calls (the env's
+:class:`~rl_consumer.step.StepState`, the physics' read-out, the action) comes in as its arguments, and everything
+it changes goes out in its result; whatever else it reads (the step's context, the config) is constant for the
+env's life and compiled into the library. A result that is one of the arguments unchanged (a state field the step
+does not touch) is handed back as that argument, not copied through the library. Inputs must keep the dtype,
+shape and strides they had when it was compiled (the library checks each call: ``AOTI_RUNTIME_CHECK_INPUTS``, set
+here unless the user set it).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import operator
 import os
 import tempfile
 import time
@@ -40,12 +40,6 @@ def cache_directory() -> Path:
     """Where compiled steps are kept: beside inductor's own cache (``TORCHINDUCTOR_CACHE_DIR`` or its default),
     so that one setting moves or clears both."""
     return Path(cache_dir_utils.cache_dir()) / "rl_consumer_aot"
-
-
-def _attr_path(path: str) -> tuple[Callable[[Any], Any] | None, str]:
-    """(getter of the object that holds attribute `path`, its last name): "commands.vy" -> (get commands, "vy")."""
-    owner, _, name = path.rpartition(".")
-    return (operator.attrgetter(owner) if owner else None), name
 
 
 class Structure:
@@ -99,67 +93,43 @@ class Structure:
 
 
 class CompiledStep:
-    """A method of `owner` compiled ahead of time; called like the method, with the same side effects on the
-    owner's state attributes."""
+    """A pure function of tensors (in tuples, dicts and dataclasses) compiled ahead of time; called like it."""
 
-    def __init__(self, owner: Any, method: Callable, state: Sequence[str], args: tuple, name: str) -> None:
-        self.owner, self.state = owner, tuple(state)
-        self._read_state = operator.attrgetter(*self.state)
-        self.written: tuple[str, ...] = ()
+    def __init__(self, fn: Callable, args: tuple, name: str) -> None:
         self._inputs = Structure(args)
-        self._outputs: Structure | None = None  # of (result, written), known once traced
-        program = self._export(method, args)
+        self._outputs: Structure | None = None  # of the result, known once traced
+        self._passed: list[int | None] = []  # per result leaf: the argument leaf it is, None if computed
+        program = self._export(fn, args)
         self.package = _compile(program, name)
         loader = torch._inductor.aoti_load_package(str(self.package), run_single_threaded=True).loader
         self._run = loader.boxed_run
-        self._setters = [_attr_path(p) for p in self.written]
 
     def __call__(self, *args: Any) -> Any:
-        outputs = self._run([*self._read_state(self.owner), *self._inputs.flatten(args)])
-        result, written = self._outputs.unflatten(outputs)
-        owner = self.owner
-        for (holder, name), value in zip(self._setters, written, strict=True):
-            setattr(holder(owner) if holder else owner, name, value)
-        return result
+        leaves = self._inputs.flatten(args)
+        computed = iter(self._run(list(leaves)))
+        result = [next(computed) if j is None else leaves[j] for j in self._passed]
+        return self._outputs.unflatten(result)
 
-    def _export(self, method: Callable, args: tuple) -> torch.export.ExportedProgram:
-        """Trace `method` with the state attributes replaced by the tracer's inputs; which of them the method
-        assigns, and the structure of what it returns, are recorded for the calls. The owner is restored after."""
-        owner, state = self.owner, self.state
-        setters = [_attr_path(p) for p in state]
-        holders = [(holder(owner) if holder else owner, name) for holder, name in setters]
-        saved = [(obj, name, getattr(obj, name)) for obj, name in holders]
-        saved_all = dict(vars(owner))
-        n_state = len(state)
+    def _export(self, fn: Callable, args: tuple) -> torch.export.ExportedProgram:
+        """Trace `fn`; the structure of its result, and which of its leaves are arguments passed through, are
+        recorded for the calls."""
 
-        def flat_step(*flat: torch.Tensor) -> tuple[torch.Tensor, ...]:
-            for (holder, name), value in zip(setters, flat[:n_state], strict=True):
-                setattr(holder(owner) if holder else owner, name, value)
-            result = method(*self._inputs.unflatten(flat[n_state:]))
-            now = operator.attrgetter(*state)(owner)
-            changed = [p for p, before, after in zip(state, flat[:n_state], now, strict=True) if after is not before]
-            # and results the method keeps on the owner without reading them (the env's latest tracking)
-            kept = [k for k, v in vars(owner).items() if k not in state and v is not saved_all.get(k)]
-            self.written = (*changed, *kept)
-            written = [operator.attrgetter(p)(owner) for p in self.written]
-            self._outputs = Structure((result, written))
-            return tuple(self._outputs.flatten((result, written)))
+        def flat_fn(*flat: torch.Tensor) -> tuple[torch.Tensor, ...]:
+            result = fn(*self._inputs.unflatten(flat))
+            self._outputs = Structure(result)
+            leaves = self._outputs.flatten(result)
+            position = {id(t): j for j, t in enumerate(flat)}
+            self._passed = [position.get(id(t)) for t in leaves]
+            return tuple(t for t, j in zip(leaves, self._passed, strict=True) if j is None)
 
         class Flat(torch.nn.Module):
             def forward(self, *flat: torch.Tensor) -> tuple[torch.Tensor, ...]:
-                return flat_step(*flat)
+                return flat_fn(*flat)
 
-        example = (*self._read_state(owner), *self._inputs.flatten(args))  # traced as fakes: their layouts
-        try:
-            with warnings.catch_warnings():  # torch's own deprecation notices while tracing
-                warnings.simplefilter("ignore", FutureWarning)
-                program = torch.export.export(Flat(), example, strict=False)
-        finally:
-            for obj, name, value in saved:
-                setattr(obj, name, value)
-            vars(owner).clear()
-            vars(owner).update(saved_all)
-        return program
+        example = tuple(self._inputs.flatten(args))  # traced as fakes: their layouts
+        with warnings.catch_warnings():  # torch's own deprecation notices while tracing
+            warnings.simplefilter("ignore", FutureWarning)
+            return torch.export.export(Flat(), example, strict=False)
 
 
 def _compile(program: torch.export.ExportedProgram, name: str) -> Path:

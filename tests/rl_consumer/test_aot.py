@@ -1,10 +1,12 @@
-"""Ahead-of-time compiled steps (rl_consumer.aot): the compiled method has the eager method's results and state
-updates (in place where the method updates in place), sees state changed between calls, keeps its constants,
+"""Ahead-of-time compiled steps (rl_consumer.aot): the compiled function has the eager function's results, hands
+an argument it passes through back as that same tensor, sees state changed between calls, keeps its constants,
 refuses inputs of another layout, and is compiled once per graph and constants (a second env of the same shape
 loads the cached library)."""
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass
 
 import pytest
@@ -24,25 +26,33 @@ class Clock:
     t: torch.Tensor
 
 
-class Stepper:
-    """A small stand-in for the env: state on itself and on a held object, a constant, a result it keeps."""
+@dataclass
+class State:
+    """A small stand-in for the env's step state: fields the step replaces, one it leaves, a nested one."""
 
-    def __init__(self, scale: float = 2.0) -> None:
-        self.x = torch.arange(6, dtype=torch.float64).reshape(3, 2)
-        self.count = torch.zeros(3, dtype=torch.long)
-        self.clock = Clock(torch.zeros(3, dtype=torch.float64))
-        self.scale = torch.tensor([scale, -1.0], dtype=torch.float64)  # constant: compiled in
-        self.kept: Pair | None = None
+    x: torch.Tensor
+    count: torch.Tensor
+    untouched: torch.Tensor
+    clock: Clock
 
-    def step(self, inputs: Pair, u: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        self.x = self.x * self.scale + inputs.a * u[:, None]
-        self.count = self.count + (u > 0).long()
-        self.clock.t = self.clock.t + 0.5
-        self.kept = Pair(self.x.sum(1), inputs.b.clone())
-        return self.x.norm(dim=1), {"mean": self.x.mean(), "t": self.clock.t.max()}
+    @staticmethod
+    def initial() -> State:
+        return State(
+            torch.arange(6, dtype=torch.float64).reshape(3, 2),
+            torch.zeros(3, dtype=torch.long),
+            torch.ones(3, dtype=torch.float64),
+            Clock(torch.zeros(3, dtype=torch.float64)),
+        )
 
 
-STATE = ("x", "count", "clock.t")
+def step(scale: torch.Tensor, s: State, inputs: Pair, u: torch.Tensor) -> tuple[State, torch.Tensor, dict]:
+    x = s.x * scale + inputs.a * u[:, None]
+    s = dataclasses.replace(s, x=x, count=s.count + (u > 0).long(), clock=Clock(s.clock.t + 0.5))
+    return s, x.norm(dim=1) * s.untouched, {"mean": x.mean(), "t": s.clock.t.max(), "b": inputs.b.clone()}
+
+
+def _step(scale: float = 2.0):
+    return functools.partial(step, torch.tensor([scale, -1.0], dtype=torch.float64))  # constant: compiled in
 
 
 @pytest.fixture
@@ -70,61 +80,46 @@ def test_structure_flattens_and_rebuilds_nested_results():
 
 
 def test_compiled_step_matches_eager_and_follows_state_changes(cache):
-    eager, compiled_owner = Stepper(), Stepper()
-    compiled = CompiledStep(compiled_owner, compiled_owner.step, STATE, _inputs(0), "toy")
-    assert set(compiled.written) == {"x", "count", "clock.t", "kept"}  # "kept": a result left on the owner
+    fn = _step()
+    eager, state = State.initial(), State.initial()
+    compiled = CompiledStep(fn, (state, *_inputs(0)), "toy")
     for seed in range(4):
         if seed == 2:  # state changed from outside between calls: in place, and replaced by a new tensor
-            for owner in (eager, compiled_owner):
-                owner.x[0] = 10.0
-                owner.clock.t = torch.full((3,), 7.0, dtype=torch.float64)
+            for s in (eager, state):
+                s.x[0] = 10.0
+                s.clock.t = torch.full((3,), 7.0, dtype=torch.float64)
         args = _inputs(seed)
-        norm, log = eager.step(*args)
-        norm_c, log_c = compiled(*args)
+        eager, norm, log = fn(eager, *args)
+        state, norm_c, log_c = compiled(state, *args)
         assert torch.allclose(norm, norm_c) and log.keys() == log_c.keys()
         assert all(torch.allclose(log[k], log_c[k]) for k in log)
-        assert torch.allclose(eager.x, compiled_owner.x) and torch.equal(eager.count, compiled_owner.count)
-        assert torch.equal(eager.clock.t, compiled_owner.clock.t)
-        assert isinstance(compiled_owner.kept, Pair) and torch.allclose(eager.kept.a, compiled_owner.kept.a)
-    assert float(compiled_owner.clock.t[0]) == 8.0  # 7 + 0.5 + 0.5
+        assert torch.allclose(eager.x, state.x) and torch.equal(eager.count, state.count)
+        assert torch.equal(eager.clock.t, state.clock.t) and isinstance(state.clock, Clock)
+    assert float(state.clock.t[0]) == 8.0  # 7 + 0.5 + 0.5
 
-    # what is not state is a constant of the compiled library: a later change does not reach it
-    compiled_owner.scale = torch.tensor([100.0, 100.0], dtype=torch.float64)
-    before = compiled_owner.x.clone()
-    compiled(*_inputs(9))
-    pair, u = _inputs(9)
-    assert torch.allclose(compiled_owner.x, before * torch.tensor([2.0, -1.0]) + pair.a * u[:, None])
+    # a field the step passes through comes back as the argument itself (a caller's in-place write persists)
+    untouched = state.untouched
+    state, _, _ = compiled(state, *_inputs(5))
+    assert state.untouched is untouched
+    untouched[1] = 3.0
+    before = state.x.clone()
+    _, norm, _ = compiled(state, *_inputs(6))
+    pair, u = _inputs(6)
+    x = before * torch.tensor([2.0, -1.0]) + pair.a * u[:, None]
+    assert torch.allclose(norm, x.norm(dim=1) * torch.tensor([1.0, 3.0, 1.0], dtype=torch.float64))
 
     # an input whose layout differs from the compiled one is refused, not read wrongly
-    compiled_owner.x = torch.zeros(2, 3, dtype=torch.float64).t()
+    state.x = torch.zeros(2, 3, dtype=torch.float64).t()
     with pytest.raises(RuntimeError, match="stride"):
-        compiled(*_inputs(0))
+        compiled(state, *_inputs(0))
 
 
 def test_compiled_library_is_cached_per_graph_and_constants(cache):
-    first = CompiledStep(owner := Stepper(), owner.step, STATE, _inputs(0), "toy")
+    first = CompiledStep(_step(), (State.initial(), *_inputs(0)), "toy")
     files = sorted(cache.iterdir())
     assert files == [first.package] and not [p for p in cache.iterdir() if p.name.startswith(".")]
     mtime = first.package.stat().st_mtime_ns
-    again = CompiledStep(owner := Stepper(), owner.step, STATE, _inputs(1), "toy")
+    again = CompiledStep(_step(), (State.initial(), *_inputs(1)), "toy")
     assert again.package == first.package and first.package.stat().st_mtime_ns == mtime  # loaded, not rebuilt
-    other = CompiledStep(owner := Stepper(scale=3.0), owner.step, STATE, _inputs(0), "toy")
+    other = CompiledStep(_step(scale=3.0), (State.initial(), *_inputs(0)), "toy")
     assert other.package != first.package  # another constant: another library
-
-
-def test_in_place_updates_of_state_happen_in_place(cache):
-    class InPlace(Stepper):
-        def step(self, inputs: Pair, u: torch.Tensor) -> tuple[torch.Tensor, dict]:
-            self.count += 1
-            self.clock.t[0] = self.clock.t[0] + u[0]
-            return self.x.sum(1) * u, {}
-
-    eager, owner = InPlace(), InPlace()
-    compiled = CompiledStep(owner, owner.step, STATE, _inputs(0), "toy")
-    count, t = owner.count, owner.clock.t
-    for seed in range(3):
-        result, result_c = eager.step(*_inputs(seed)), compiled(*_inputs(seed))
-        assert torch.allclose(result[0], result_c[0])
-    assert owner.count is count and owner.clock.t is t  # the same tensors, updated
-    assert torch.equal(owner.count, eager.count) and torch.equal(owner.count, torch.full((3,), 3))
-    assert torch.allclose(owner.clock.t, eager.clock.t) and float(owner.clock.t[0]) != 0.0

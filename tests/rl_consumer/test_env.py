@@ -17,6 +17,7 @@ from mujoco.batch import SimulationError
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from rl_consumer import step as mdp
 from rl_consumer.commands import straight_running
 from rl_consumer.config import CommandConfig, EnvConfig, StraightRunningConfig
 from rl_consumer.env import G1RunEnv
@@ -113,7 +114,7 @@ def test_compiled_step_equals_the_eager_step(library):
                 assert float(value) == pytest.approx(float(extras_c["log"][key]), abs=1e-9), key
             resets += int(dones.sum())
         assert resets >= N  # the comparison went through resets
-        assert set(envs[1]._compiled) == {"_core", "_retrack"}  # the compiled graphs were used, not a fallback
+        assert set(envs[1]._compiled) == {"policy_step", "retrack"}  # the compiled graphs were used, not a fallback
     finally:
         for env in envs:
             env.close()
@@ -160,7 +161,7 @@ def test_unstable_physics_resets_that_env_and_is_counted(library):
         assert torch.isfinite(reward).all()
         assert np.isfinite(env.backend.batch.qvel[1]).all()  # reset to a valid state
         # the reset rows were tracked on their own: the result equals tracking every env from scratch
-        full = env._track(env.backend.state(), torch.zeros(N, dtype=torch.bool))
+        full, _, _ = mdp.track(env.ctx, env.backend.state(), env.state, torch.zeros(N, dtype=torch.bool))
         assert torch.allclose(full.V, env.tracking.V) and torch.allclose(full.y, env.tracking.y)
         assert torch.equal(full.ref.right, env.tracking.ref.right)
     finally:
@@ -300,7 +301,7 @@ def test_randomization_changes_the_physics_per_env(library):
         assert np.abs(kp - nominal).max() > 0 and not np.allclose(kp[0], kp[1])
         lo, hi = env.cfg.randomization.kp_scale
         assert (kp / nominal >= lo - 1e-12).all() and (kp / nominal <= hi + 1e-12).all()
-        assert torch.allclose(env.kp, torch.from_numpy(kp))  # the torque-limit term sees the same gains
+        assert torch.allclose(env.state.kp, torch.from_numpy(kp))  # the torque-limit term sees the same gains
         floor = mujoco.mj_name2id(env.task.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         frictions = [m.geom_friction[floor, 0] for m in models]
         assert len(set(frictions)) == N
@@ -339,7 +340,7 @@ def test_observation_layout_names_the_columns(env):
     assert torch.allclose(critic[:, columns["command"]], env.commands.as_tensor().float())
     phase = critic[:, columns["phase"]]
     assert torch.allclose(phase[:, 0] ** 2 + phase[:, 1] ** 2, torch.ones(N))
-    assert torch.allclose(phase[:, 0], torch.sin(2 * torch.pi * env.phase).float(), atol=1e-6)
+    assert torch.allclose(phase[:, 0], torch.sin(2 * torch.pi * env.state.phase).float(), atol=1e-6)
     # the actor sees the critic's leading terms, with noise on the sensor terms only
     n_actor = obs["policy"].shape[1]
     noisy = (obs["policy"] - critic[:, :n_actor]).abs().amax(0)

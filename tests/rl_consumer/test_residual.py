@@ -94,10 +94,11 @@ def test_zero_residual_action_holds_the_reference_target(task):
     env.backend.step = lambda targets: (held.append(np.array(targets)), step(targets))[1]
     try:
         for _ in range(3):
+            s = env.state
             expected = JointReferenceTable(task).evaluate(
-                env.selection, env.phase.numpy() + env.dt / (4 * env.selection.step_duration.numpy()),
-                env.commands.standing.numpy(),
-            ).pd_target(env.kp.numpy(), env.kd.numpy())  # fmt: skip
+                s.selection, s.phase.numpy() + env.dt / (4 * s.selection.step_duration.numpy()),
+                s.commands.standing.numpy(),
+            ).pd_target(s.kp.numpy(), s.kd.numpy())  # fmt: skip
             env.step(torch.zeros(3, env.num_actions))
             np.testing.assert_allclose(held[-1], expected, atol=1e-12)
         # and an action moves the target by scale · a, with the G1 action scale halved
