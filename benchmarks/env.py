@@ -18,19 +18,17 @@ grows: one environment is all overhead, a training batch much less.
 Links collide as fitted capsules, as in training; `--body-collision meshes` runs the model with the link meshes
 (a 34 MB model, its physics ~1.5x slower).
 
-By default the env's tensor work runs as graphs compiled ahead of time, as in training (`rl_consumer.aot`: the first
-environment of each size compiles them, or loads them from the cache, outside the timing); `--compilers aot torch
-eager` times the same steps compiled ahead of time, by `torch.compile` (its default inductor backend) and eagerly,
-one after the other in the same run, to decide whether ahead-of-time compilation pays for itself.
+By default the env's tensor work runs compiled by `torch.compile`, as in training (the first environment of each size
+compiles its graphs at its first steps, outside the timing); `--compilers torch eager` also times it eagerly, in
+the same run.
 
     python benchmarks/env.py [--envs 1 16 64 128] [--steps 50] [--blocks 5] [--library PATH] [--body-collision K]
-                             [--compilers aot torch eager]
+                             [--compilers torch eager]
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import tempfile
 import time
 from pathlib import Path
@@ -64,7 +62,7 @@ def sync_params(env: G1RunEnv, twin: Batch) -> None:
         twin.set_const()
 
 
-COMPILERS = ("aot", "torch", "eager")
+COMPILERS = ("torch", "eager")
 
 
 def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, compiler: str) -> dict[str, float]:
@@ -75,9 +73,6 @@ def bench(task, n: int, steps: int, blocks: int, threads: int, falls: bool, comp
     if not falls:  # steady state: no episode ends, so no resets (a fallen robot keeps being simulated)
         cfg.terminations.illegal_contact, cfg.terminations.min_base_height = False, -1e9
     env = G1RunEnv(cfg, task=task)
-    if compiler == "torch":  # the env's steps, compiled by torch.compile instead (at their first call, untimed)
-        for step in (mdp.policy_step, mdp.retrack):
-            env._compiled[step.__name__] = torch.compile(functools.partial(step, env.ctx))
     twin = raw_twin(env)
     decimation = env.backend.decimation
     actions = torch.zeros(n, env.num_actions)
@@ -143,9 +138,9 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=0, help="physics threads (0: one per core)")
     p.add_argument("--library", default=None, help="default: library/g1_run.h5, else a synthetic G1 library")
     p.add_argument("--body-collision", default="capsules", choices=BODY_COLLISION, help="link collision geometry")
-    p.add_argument("--compilers", nargs="+", default=["aot"], choices=COMPILERS,
-                   help="how the env's tensor work runs: compiled ahead of time (as in training), by torch.compile, "
-                   "eagerly; each is timed in turn")  # fmt: skip
+    p.add_argument("--compilers", nargs="+", default=["torch"], choices=COMPILERS,
+                   help="how the env's tensor work runs: compiled by torch.compile (as in training), eagerly; each is "
+                   "timed in turn")  # fmt: skip
     a = p.parse_args()
     torch.set_num_threads(1)
     library = Path(a.library) if a.library else DEFAULT_LIBRARY

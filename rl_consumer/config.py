@@ -26,9 +26,8 @@ class SimConfig:
     # ours: links other than the feet collide as capsules fitted to their meshes ("meshes": the meshes themselves,
     # a 34 MB model instead of 75 kB, physics ~1.5x slower); see rl_consumer/collision.py
     body_collision: str = "capsules"
-    # ours: the step's tensor work compiled ahead of time as one graph (rl_consumer/aot.py, static shapes): ~0.3 ms
-    # per step at 64 envs against ~2.5 ms eager; the first env of a shape and config compiles for ~40 s per graph
-    # (~2 s once the compiled library is in the cache)
+    # ours: the step's tensor work compiled by torch.compile, one graph per step function (static shapes); the
+    # first env of a process compiles it at its first step (`python benchmarks/env.py --compilers torch eager`)
     compile: bool = True
     # ours: the physics engine, "cpu" (C MuJoCo's batch) or "warp" (mujoco-warp on EnvConfig.device; the extra
     # ".[warp]")

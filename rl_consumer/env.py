@@ -4,10 +4,11 @@ One policy step: joint targets (default pose + scale · action) held for `decima
 gait clock advances, the reference is evaluated, the stance frame is re-latched at each step start (the stance
 foot's position and heading, like the optimizer's reference point), the outputs are measured, and the CLF
 rewards and observations are computed: :func:`rl_consumer.step.policy_step`, a pure function of the env's
-:class:`~rl_consumer.step.StepState`, compiled ahead of time. Falls, time-outs and unstable physics end an episode
-(:mod:`rl_consumer.terminations`); ended environments are reset inside `step` (rsl-rl's contract: eager, as their
-row counts vary, with the random draws of :mod:`rl_consumer.commands`, :mod:`rl_consumer.randomization` and
-:mod:`rl_consumer.resets`), and unstable physics is counted in the logs, never raised.
+:class:`~rl_consumer.step.StepState`, compiled by ``torch.compile``. Falls, time-outs and unstable physics end
+an episode (:mod:`rl_consumer.terminations`); ended environments are reset inside `step` (rsl-rl's contract:
+eagerly, as their row counts vary, with the random draws of :mod:`rl_consumer.commands`,
+:mod:`rl_consumer.randomization` and :mod:`rl_consumer.resets`), and unstable physics is counted in the logs,
+never raised.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from tensordict import TensorDict
 from rl_consumer import g1
 from rl_consumer import observations as obs_terms
 from rl_consumer import step as mdp
-from rl_consumer.aot import CompiledStep
 from rl_consumer.backend import PhysicsBackend, make_backend
 from rl_consumer.clf import build_clf
 from rl_consumer.commands import Commands, resample
@@ -130,9 +130,9 @@ class G1RunEnv(VecEnv):
         self._noise_block: tuple[torch.Tensor, ...] = ()  # U(0, 1) draws of the actor's noise, a step each
         self._noise_row = 0
         self.obs_layout: dict[str, list[tuple[str, int]]] | None = None
-        # the steps over the full batch (static shapes), compiled ahead of time at their first call; the resets
-        # themselves (varying row counts, random draws, MuJoCo calls) stay eager
-        self._compiled: dict[str, CompiledStep] = {}
+        # the steps over the full batch (static shapes), compiled at their first call; the resets themselves
+        # (varying row counts, random draws, MuJoCo calls) stay eager
+        self._compiled: dict[str, Callable] = {}
         self._compile = cfg.sim.compile
         self.reset()
 
@@ -226,24 +226,23 @@ class G1RunEnv(VecEnv):
 
     def _run(self, step: Callable, *args):
         """`step` (:func:`~rl_consumer.step.policy_step` or :func:`~rl_consumer.step.retrack`) of this env's
-        context, compiled where the config asks for it, at its first call. A compile that fails (no C++
-        toolchain, say) is reported once and the env goes on with the same code run eagerly: compiling comes
-        before anything runs, so nothing is half-updated."""
+        context, compiled by ``torch.compile`` where the config asks for it (one graph each, static shapes). A
+        compile that fails (no C++ toolchain, say) is reported once and the env goes on with the same code run
+        eagerly: the steps are pure, so a call that failed changed nothing."""
         fn = functools.partial(step, self.ctx)
         if not self._compile:
             return fn(*args)
         compiled = self._compiled.get(step.__name__)
         if compiled is None:
-            try:
-                compiled = CompiledStep(fn, args, f"{step.__name__}_{self.num_envs}")
-            except Exception as err:  # whatever stops the compile, training goes on eagerly
-                reason = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
-                warnings.warn(f"compiling the env's step failed, running it eagerly: {reason}", stacklevel=3)
-                self._compile = False
-                self._compiled.clear()
-                return fn(*args)
-            self._compiled[step.__name__] = compiled
-        return compiled(*args)
+            compiled = self._compiled[step.__name__] = torch.compile(fn, fullgraph=True, dynamic=False)
+        try:
+            return compiled(*args)
+        except Exception as err:  # whatever stops the compile, training goes on eagerly
+            reason = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
+            warnings.warn(f"compiling the env's step failed, running it eagerly: {reason}", stacklevel=3)
+            self._compile = False
+            self._compiled.clear()
+            return fn(*args)
 
     def _count_down_commands(self) -> bool:
         """Count the commands down and resample those due; True if any was resampled."""

@@ -4,8 +4,8 @@
 clock, actions, gains, commands, the gait selection); :class:`StepContext` is what stays fixed for the env's life
 (configuration, reference library, index maps, limits). :func:`policy_step` maps (context, state, the physics'
 read-out, action, joint targets, noise draws) to a new state and the step's results, with one shape every step and
-no data-dependent branches, so it compiles to one graph (:mod:`rl_consumer.aot`) whose inputs and outputs are
-those arguments and results: nothing is read from or written to an object behind the graph's back. The terms it
+no data-dependent branches, so ``torch.compile`` makes it one graph whose inputs and outputs are those arguments
+and results: nothing is read from or written to an object behind the graph's back. The terms it
 composes are the MDP's modules: commands (the straight-running layer), the reference, outputs and CLF, rewards,
 terminations and observations.
 """
