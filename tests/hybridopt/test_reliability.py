@@ -127,20 +127,25 @@ def test_ipopt_swallowing_a_signal_is_raised_as_the_stop_it_was(sig: int):
     def stop(*_):
         raise Stop
 
-    previous = signal.signal(signal.SIGTERM, stop) if sig == signal.SIGTERM else None
+    # Python's own SIGINT handler, as an interactive session has it: a test run started in the background by a
+    # non-interactive shell inherits SIGINT ignored, and an ignored signal is rightly left alone
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    previous_term = signal.signal(signal.SIGTERM, stop) if sig == signal.SIGTERM else None
     timer = threading.Timer(0.5, os.kill, (os.getpid(), sig))
     began = time.monotonic()
     try:
         timer.start()
         with pytest.raises(KeyboardInterrupt if sig == signal.SIGINT else Stop):
             call_interruptibly(solver, x0=x0, lbg=1, ubg=4)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+        assert sig == signal.SIGINT or signal.getsignal(signal.SIGTERM) is stop
     finally:
         timer.cancel()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
+        if previous_term is not None:
+            signal.signal(signal.SIGTERM, previous_term)
     assert time.monotonic() - began < 5.0
     assert solver.stats()["return_status"] == "NonIpopt_Exception_Thrown"  # what IPOPT alone would have reported
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
 
 
 # ------------------------------------------------------------------------------------ 4. workers die with parent
