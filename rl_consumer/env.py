@@ -229,11 +229,11 @@ class G1RunEnv(VecEnv):
         context, compiled by ``torch.compile`` where the config asks for it (one graph each, static shapes). A
         compile that fails (no C++ toolchain, say) is reported once and the env goes on with the same code run
         eagerly: the steps are pure, so a call that failed changed nothing."""
-        fn = functools.partial(step, self.ctx)
         if not self._compile:
-            return fn(*args)
+            return step(self.ctx, *args)
         compiled = self._compiled.get(step.__name__)
         if compiled is None:
+            fn = functools.partial(step, self.ctx)
             compiled = self._compiled[step.__name__] = torch.compile(fn, fullgraph=True, dynamic=False)
         try:
             return compiled(*args)
@@ -242,7 +242,7 @@ class G1RunEnv(VecEnv):
             warnings.warn(f"compiling the env's step failed, running it eagerly: {reason}", stacklevel=3)
             self._compile = False
             self._compiled.clear()
-            return fn(*args)
+            return step(self.ctx, *args)
 
     def _count_down_commands(self) -> bool:
         """Count the commands down and resample those due; True if any was resampled."""
