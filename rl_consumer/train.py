@@ -59,8 +59,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update")
     p.add_argument("--action-scale", type=float, default=None, help="times the G1 action scale 0.25 τmax/kp")
     p.add_argument("--max-clf-value", type=float, default=None, help="end an episode whose V exceeds this")
-    p.add_argument("--clf-width", type=float, default=None, metavar="ETA_MAX",
-                   help="the CLF kernels' error scale η_max, η̇_max = 2 η_max (smaller: tracking weighs more)")
+    p.add_argument(
+        "--clf-width",
+        type=float,
+        default=None,
+        metavar="ETA_MAX",
+        help="the CLF kernels' error scale η_max, η̇_max = 2 η_max (smaller: tracking weighs more)",
+    )
     p.add_argument("--velocity-reward", type=float, default=None, metavar="WEIGHT",
                    help="weight of the (ours, not the paper's) forward-speed tracking reward")  # fmt: skip
     args = p.parse_args(argv)
@@ -181,7 +186,8 @@ def resume_config(path: str | Path, args: argparse.Namespace) -> tuple[TrainConf
     """The config of the run that ``path`` (a run directory or one of its checkpoints) belongs to, set to train
     ``args.iterations`` more, and the checkpoint to continue from. A run is resumed as it was configured (recipe,
     env and PPO settings from its config.json), except for the physics threads (a property of the machine it now
-    runs on) and the learning settings in RESUME_OVERRIDES given on the command line, which are printed."""
+    runs on) and the learning settings in RESUME_OVERRIDES or ``--no-randomization`` given on the command line, which
+    are printed."""
     checkpoint = latest_checkpoint(path)
     cfg = load_run_config(checkpoint.parent)
     cfg.iterations = args.iterations
@@ -191,6 +197,9 @@ def resume_config(path: str | Path, args: argparse.Namespace) -> tuple[TrainConf
         given = {**dict.fromkeys(RESUME_OVERRIDES), **changed}
         _apply_overrides(cfg, argparse.Namespace(init_std=None, action_scale=None, **given))
         print("changed on resume: " + ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in changed.items()))
+    if args.no_randomization and cfg.env.randomization.enabled:  # a curriculum's last step: the nominal robot
+        cfg.env.randomization.enabled = False
+        print("changed on resume: --no-randomization")
     return cfg, checkpoint
 
 

@@ -204,3 +204,12 @@ def test_resume_keeps_the_runs_config_but_for_the_learning_settings_given(run_di
     assert checkpoint == run_dir / "model_1.pt" and cfg.iterations == 7
     assert cfg.env.rewards.clf.eta_max == 3 and cfg.env.rewards.clf.eta_dot_max == 6  # a curriculum step
     assert cfg.env.num_envs == 4  # the run's own batch: the checkpoint's optimizer and rollout sizes go with it
+    assert cfg.env.randomization.enabled  # the run's, not asked to change
+
+
+def test_resume_can_turn_the_randomization_off(run_dir):
+    from rl_consumer.train import parse_args, resume_config
+
+    assert load_train_config(run_dir / "model_1.pt").env.randomization.enabled
+    cfg, _ = resume_config(run_dir, parse_args(["--resume", str(run_dir), "--iterations", "1", "--no-randomization"]))
+    assert not cfg.env.randomization.enabled
