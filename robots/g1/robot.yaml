@@ -54,10 +54,3 @@ actuators:
   pd_damping_ratio: 2.0
 # Position, velocity and effort limits come from the URDF; override here by joint name or pattern, e.g.
 # limits: {effort: {"*ankle_pitch_joint": 50.0}}
-
-# Self-collision (hybridopt verify): every pair of links with collision meshes is checked, except links joined by a
-# joint. The shipped running library was solved before self-collision was checked, and at the fast end of its
-# speed range the right hand passes into the torso's mesh (docs/self_collision.md); the tolerance admits that
-# depth until the library is re-solved with self_collision constraints on that pair, then returns to the default.
-collision:
-  tolerance: 0.02

@@ -1,6 +1,8 @@
 # Unitree G1 running library: half-gait = single support (left stance) → take-off → flight → impact of the right
 # foot + left/right relabelling, periodic. The paper's 27 outputs, 5th-degree Bézier per domain, positions relative
 # to the stance foot (in flight: its last location). Speeds solved fastest first, each warm-started from the last.
+# Every link stays clear of the others: the hands are kept off the torso and the pelvis by self_collision rows, the
+# upper arms off the torso by the shoulder-roll bounds, and the standing pose's hands hang clear of the hips.
 name: g1_run
 robot: robot.yaml
 stance: left_foot
@@ -95,8 +97,10 @@ output_bounds:
   waist_yaw: [-0.5, 0.5]
   left_shoulder_pitch: [-1.0, 1.0]
   right_shoulder_pitch: [-1.0, 1.0]
-  left_shoulder_roll: [0.0, 0.6]
-  right_shoulder_roll: [-0.6, 0.0]
+  # the upper arm held off the torso's side: at zero roll, with the shoulder yawed inwards, its mesh touches the
+  # torso's, and spheres around the two links, which meet at the shoulder, cannot tell that contact from none
+  left_shoulder_roll: [0.05, 0.6]
+  right_shoulder_roll: [-0.6, -0.05]
   left_shoulder_yaw: [-0.5, 0.5]
   right_shoulder_yaw: [-0.5, 0.5]
   left_elbow: [0.0, 1.8]
@@ -115,6 +119,15 @@ touchdown: {max_horizontal_speed: 0.5, vertical_speed: [-0.5, 0.0], max_angular_
 # keeps the light arms from whipping: without it the 3.0 m/s gait's wrists reached 2361 rad/s² and 99% of their
 # speed limit (torques are priced in N m, so the 5 N m wrists' effort cost next to nothing); with it the arms stay
 # below 500 rad/s² and 51% of their limits, the legs below 450 rad/s² (they reached 763)
+# hands and wrists clear of the torso and the pelvis: the arm swinging back passed the hand into them. Both arms
+# are listed: the stored step is the left-stance one, whose two arms move differently
+self_collision:
+  pairs: [[torso_link, left_wrist_pitch_link], [torso_link, left_wrist_yaw_link],
+          [torso_link, right_wrist_pitch_link], [torso_link, right_wrist_yaw_link],
+          [pelvis_contour_link, left_wrist_pitch_link], [pelvis_contour_link, left_wrist_yaw_link],
+          [pelvis_contour_link, right_wrist_pitch_link], [pelvis_contour_link, right_wrist_yaw_link]]
+  margin: 0.01
+  spheres: 3
 costs: {torque: 1.0, posture: 10.0, joint_velocity: 0.1, joint_acceleration: 1.0e-3}
 speeds: [3.0, 2.9, 2.8, 2.7, 2.6, 2.5, 2.4, 2.3, 2.2, 2.1, 2.0, 1.9, 1.8, 1.7, 1.6, 1.5, 1.4, 1.3, 1.2, 1.1]
 guess:

@@ -50,8 +50,13 @@ output_bounds:
   pelvis_yaw: [-0.05, 0.05]
 costs: {torque: 1.0, joint_velocity: 10.0, posture: 10.0}
 speeds: [0.0]
+# the guess pose is also the posture cost's reference. Its shoulder roll is what keeps the hanging hands off the
+# hips: the arms' weight pulls them in, to a fraction of that roll (at 0.2 the hands rested inside the hip roll
+# links). Neither a bound nor self_collision rows: a bound on a static pose binds at every node, where its rows and
+# the virtual constraints' are linearly dependent, and the spheres around hand and hip, larger than the meshes, led
+# IPOPT to a lopsided pose with the weight on one foot
 guess:
   pose: {left_hip_pitch_joint: -0.312, left_knee_joint: 0.669, left_ankle_pitch_joint: -0.363,
          right_hip_pitch_joint: -0.312, right_knee_joint: 0.669, right_ankle_pitch_joint: -0.363,
          left_elbow_joint: 0.6, right_elbow_joint: 0.6, left_shoulder_pitch_joint: 0.2, right_shoulder_pitch_joint: 0.2,
-         left_shoulder_roll_joint: 0.2, right_shoulder_roll_joint: -0.2}
+         left_shoulder_roll_joint: 0.6, right_shoulder_roll_joint: -0.6}

@@ -19,10 +19,6 @@ from tests import ROOT
 
 G1_RUN = ROOT / "library" / "g1_run.h5"
 G1_ROBOT = ROOT / "robots" / "g1" / "robot.yaml"
-# the shipped gaits whose right hand passes into the torso's mesh deeper than the default tolerance: solved before
-# self-collision was checked, they pass within the G1's wider tolerance; a re-solve with self_collision
-# constraints on that pair takes them off this list (and the G1's tolerance back to the default)
-KNOWN_PENETRATING = {"v2_600", "v2_700"}
 DEFAULT_TOLERANCE = 0.005
 
 
@@ -89,28 +85,24 @@ def test_a_colliding_g1_posture_fails_verify(g1_collision: SelfCollision, g1):
     check = check_gait(g1, problem, broken, Tolerances(self_collision=DEFAULT_TOLERANCE), collision=g1_collision)
     (failure,) = [f for f in check.failures if "penetrate" in f]
     assert "at node 7" in failure and "> 5 mm" in failure
-    # the G1's own, wider tolerance does not admit it either
+    # nor does the tolerance the G1's robot.yaml sets (the default)
     assert any("penetrate" in f for f in check_gait(g1, problem, broken, collision=g1_collision).failures)
     assert check.metrics["self_clearance"] < -0.01
 
 
 @pytest.mark.skipif(not G1_RUN.is_file(), reason="library/g1_run.h5 not built")
 def test_shipped_g1_gaits_clear_themselves():
-    """Every shipped gait and the standing pose, in the verify table with their closest pair; none penetrates
-    beyond the default tolerance except known ones, and those only through the right hand into the torso. (The set is
-    checked as a bound: CI re-solves library/g1_run.h5 cold before the tests, and that solve may keep a gait clear
-    that the shipped file lets through.)"""
+    """Every shipped gait and the standing pose, in the verify table with their closest pair, keeps every link
+    clear of the others (positive clearance on the meshes), under the default tolerance the G1 now uses."""
+    assert load_robot(G1_ROBOT).spec.collision.tolerance == DEFAULT_TOLERANCE
     checks, _ = verify_library(G1_RUN)
     table = format_checks(checks)
     assert "self clear" in table.splitlines()[0] and "closest links" in table.splitlines()[0]
-    deep = set()
+    assert len(checks) == 21  # 20 gaits and the standing pose
     for check in checks:
         assert check.ok, (check.name, check.failures)
-        assert "self_clearance" in check.metrics and "/" in check.labels["closest_pair"]
-        if check.metrics["self_clearance"] < -DEFAULT_TOLERANCE:
-            assert check.labels["closest_pair"] == "torso_link/right_wrist_pitch_link", check.name
-            deep.add(check.name)
-    assert deep <= KNOWN_PENETRATING
+        assert "/" in check.labels["closest_pair"]
+        assert check.metrics["self_clearance"] > 0, (check.name, check.labels["closest_pair"])
 
 
 def test_rabbit_has_no_collision_geometry_and_no_column():
