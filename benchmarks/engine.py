@@ -5,7 +5,7 @@ One run prints three tables:
 1. The G1 running library (20 gaits, with its NLP build and cold start), solved by `hybridopt solve` as a user runs
    it: on a local cluster of 1 and of 2 workers, and by the forked two-chain solve the engine replaced (the last
    commit that had it, checked out in a git worktree and run from there), in alternating order in the same run, as
-   this machine's speed drifts with its load.
+   this machine's speed drifts with its load; all on that commit's problem file, then the shipped one on 2 workers.
 2. A fresh worker's first solve (its NLP build included) against its later ones, for RABBIT and G1.
 3. A RABBIT 2-D sweep (speed x step period, 10 x 5 by default) in this process and on 1 and 2 workers; then, from
    the measured seconds per gait and the graph's critical path, the wall time of a 500-gait sweep on 50 workers.
@@ -40,10 +40,11 @@ BASELINE = "6178617"
 ROW = re.compile(r"^\s*(\d+\.\d+) Solve_Succeeded\s+(\d+)\s+([\d.]+)", re.MULTILINE)
 
 
-def solve_g1(tree: Path, workers: int | None) -> dict:
-    """`hybridopt solve` of the G1 library from the code in ``tree``: its wall time, build and per-gait seconds."""
+def solve_g1(tree: Path, workers: int | None, problem: Path) -> dict:
+    """`hybridopt solve PROBLEM` of a G1 library with the code in ``tree``: its wall time, build and per-gait
+    seconds."""
     with tempfile.TemporaryDirectory() as tmp:
-        argv = [sys.executable, "-m", "hybridopt.cli", "solve", G1, "-o", f"{tmp}/g1.h5"]
+        argv = [sys.executable, "-m", "hybridopt.cli", "solve", str(problem), "-o", f"{tmp}/g1.h5"]
         if workers is not None:
             argv += ["--workers", str(workers)]
         env = {**os.environ, "PYTHONPATH": str(tree)}
@@ -73,22 +74,26 @@ def baseline_tree(commit: str, where: Path) -> Path:
 def g1_table(baseline: str, rounds: int = 1) -> dict:
     """Table 1; returns the fastest 2-worker run (for the estimate). Each round runs the forked solve and the
     2-worker engine back to back, in alternating order, so a load that drifts over the run weighs on both alike;
-    the 1-worker engine runs once, after them."""
+    the 1-worker engine runs once, after them. All of them solve the baseline's own problem file (the code must
+    be compared on one problem: the shipped one has changed since, and the old code cannot read it); the shipped
+    problem follows once, on 2 workers."""
     runs: list[tuple[str, dict]] = []
     forked, two = f"forked two-chain solve ({baseline})", "engine, 2 local workers"
     with tempfile.TemporaryDirectory() as tmp:
         old = baseline_tree(baseline, Path(tmp) / "baseline")
+        problem = old / G1
         try:
             for k in range(rounds):
                 pair = [(forked, old, None), (two, ROOT, 2)]
                 for label, tree, workers in pair if k % 2 == 0 else pair[::-1]:
-                    runs.append((label, solve_g1(tree, workers)))
-            runs.append(("engine, 1 local worker", solve_g1(ROOT, 1)))
+                    runs.append((label, solve_g1(tree, workers, problem)))
+            runs.append(("engine, 1 local worker", solve_g1(ROOT, 1, problem)))
+            runs.append(("engine, 2 workers, shipped problem", solve_g1(ROOT, 2, ROOT / G1)))
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old)], cwd=ROOT, check=False)
     print(
-        f"\nG1 running library, `hybridopt solve robots/g1/run.yaml` ({rounds} round(s) of forked and 2 workers, "
-        "alternating, then 1 worker; same machine)"
+        f"\nG1 running library, `hybridopt solve robots/g1/run.yaml` of commit {baseline} ({rounds} round(s) of forked "
+        "and 2 workers, alternating, then 1 worker; then the shipped run.yaml; same machine)"
     )
     print(f"{'':<40} {'wall [s]':>9} {'NLP build [s]':>14} {'first gait [s]':>15} {'warm mean [s]':>14} {'gaits':>6}")
     for label, run in runs:

@@ -3,14 +3,15 @@ its scheduler's address, and what each worker process keeps (the problem it buil
 
 A worker builds a problem once, from its problem file (a :class:`ProblemSpec`: the parsed problem, picklable, and
 the IPOPT options), and keeps it for every task it is given (:func:`worker_problem`): CasADi expressions do not
-pickle, and a build costs far more than a solve, so only decision vectors, multipliers and gaits travel. On one
-machine a worker's build reuses the C code compiled on disk (:mod:`hybridopt.model.codegen`).
+pickle, and a build costs far more than a solve, so only decision vectors, multipliers and gaits travel. The
+derivatives live in the worker's memory (CasADi's virtual machine evaluates them; compiled to C they would be too
+large to compile): every worker builds them anew, which docs/solving.md measures.
 
 A local cluster is one single-threaded worker process per usable core, BLAS on one thread (the library's gaits are
 then the same on any machine, see :mod:`hybridopt.solve.runtime`), its scheduler and HTTP endpoints on 127.0.0.1,
-no dashboard. Its workers die with the process that started them however it ends, SIGKILL included
-(:func:`hybridopt.interrupts.die_with_parent`), and ignore SIGINT: a Ctrl-C reaches the whole process group, and
-it is the parent's to act on (it unwinds and closes the cluster).
+no dashboard, no work stealing (:data:`WORK_STEALING`). Its workers die with the process that started them however
+it ends, SIGKILL included (:func:`hybridopt.interrupts.die_with_parent`), and ignore SIGINT: a Ctrl-C reaches the
+whole process group, and it is the parent's to act on (it unwinds and closes the cluster).
 """
 
 from __future__ import annotations
@@ -52,6 +53,12 @@ PROBLEMS_KEPT = 8
 # another worker; twice is the task's own doing (a solve that kills its process), and retrying it again costs a
 # worker each time
 ALLOWED_FAILURES = 1
+# Dask's work stealing, off on a local cluster. A chain's gaits are hinted onto its lane's worker, where its
+# parent's solution already is; a stealer moves a gait that waits there (its worker still building its NLP, or
+# solving another chain's gait) to whichever worker is idle for a moment, so the chains swap workers, their
+# solutions travel, and each steal waits for the victim's answer. With it off, a gait runs on its hinted worker,
+# or on another one only if that worker is gone (the hint is loose)
+WORK_STEALING = False
 # what Dask logs: its own warnings while a stopped solve closes its cluster say nothing the user needs
 DASK_LOG_LEVEL = logging.ERROR
 
@@ -150,6 +157,7 @@ def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterat
         spawn_env = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **WORKER_ENV}
         settings = {
             "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+            "distributed.scheduler.work-stealing": WORK_STEALING,
             "distributed.nanny.pre-spawn-environ": spawn_env,
         }
         with dask.config.set(settings):

@@ -102,6 +102,33 @@ def test_two_chains_run_on_two_workers_and_a_chain_on_one(client):
         assert len(warm) == n_workers, (kind, warm)
 
 
+def test_a_chain_waits_for_its_busy_worker_instead_of_moving(client):
+    """With the second lane's worker busy, the first lane's worker runs out of work while the second chain's gaits
+    wait for theirs: they stay there (work stealing is off on a local cluster), so no chain swaps workers and no
+    solution travels between them."""
+    from distributed import get_task_stream
+
+    config, _ = _walk("split")
+    first, second = sorted(client.scheduler_info()["workers"])
+    blocker = client.submit(time.sleep, 6, workers=[second], pure=False)
+    with get_task_stream(client) as stream:
+        solve_on_cluster(client, config, WALK_SPEEDS, config.solve.ipopt, log=None)
+    blocker.result()
+    lanes = {task.index: task.lane for task in continuation_graph(WALK_SPEEDS, "split")}
+    warm = sorted(
+        (r["startstops"][-1]["start"], r["startstops"][-1]["stop"], r["worker"])
+        for r in stream.data
+        if str(r["key"]).startswith("_warm")
+    )
+    sleep_end = next(r["startstops"][-1]["stop"] for r in stream.data if str(r["key"]).startswith("sleep"))
+    on_first = [w for w in warm if w[2] == first]
+    on_second = [w for w in warm if w[2] == second]
+    assert len(on_first) == sum(lane == 0 for lane in lanes.values()) - 1  # lane 0's warm gaits, all there
+    assert len(on_second) == sum(lane == 1 for lane in lanes.values())
+    assert max(stop for _, stop, _ in on_first) < sleep_end  # the first worker was idle while the others waited
+    assert min(start for start, _, _ in on_second) >= sleep_end
+
+
 def test_the_relaxed_stage_is_a_task_beside_the_build_and_changes_nothing(client):
     robot, config, _ = build(RUN)
     config = config.with_solve(cold_start=ColdStart.RELAXED)
