@@ -34,7 +34,11 @@ def _g1_problem(tmp_path: Path, source: Path = STAND, **changes) -> Path:
     data["robot"] = str(ROOT / "robots" / "g1" / "robot.yaml")
     data.pop("output", None)
     data.pop("standing", None)
-    data.update(changes)
+    for key, value in changes.items():  # None: the key taken out
+        if value is None:
+            data.pop(key, None)
+        else:
+            data[key] = value
     path = tmp_path / source.name
     path.write_text(yaml.safe_dump(data))
     return path
@@ -93,10 +97,17 @@ def test_unknown_and_meshless_links_are_named(tmp_path: Path, g1):
 
 
 def test_without_the_key_every_problem_transcribes_as_before(tmp_path: Path, g1):
-    """The G1 running NLP keeps its variables and rows; with the key, only self_collision rows are added, one per
-    sphere pair at every node whose configuration no other node's rows already bound."""
-    run = GaitTranscription(g1, load_problem(ROOT / "robots" / "g1" / "run.yaml"))
+    """The G1 running NLP without the key keeps its variables and rows; with the key, only self_collision rows are
+    added, one per sphere pair at every node whose configuration no other node's rows already bound. The shipped
+    problem is the keyless one plus its rows on the hands against torso and pelvis."""
+    shipped = GaitTranscription(g1, load_problem(ROOT / "robots" / "g1" / "run.yaml"))
+    run = GaitTranscription(g1, load_problem(_g1_problem(tmp_path, ROOT / "robots/g1/run.yaml", self_collision=None)))
     assert (run.nlp.n_variables, run.nlp.n_constraints) == (5600, 6114)
+    hands = [r for r in shipped.nlp.rows if r.group.startswith("self_collision[")]
+    assert [(r.group, r.label, r.size) for r in shipped.nlp.rows if r not in hands] == [
+        (r.group, r.label, r.size) for r in run.nlp.rows
+    ]
+    assert len({r.group for r in hands}) == 8 and sum(r.size for r in hands) == 2592
     spec = {"pairs": [KNEES, ["left_ankle_pitch_link", "right_knee_link"]], "margin": 0.02}
     constrained = GaitTranscription(
         g1, load_problem(_g1_problem(tmp_path, ROOT / "robots/g1/run.yaml", self_collision=spec))
