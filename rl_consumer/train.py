@@ -59,13 +59,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update")
     p.add_argument("--action-scale", type=float, default=None, help="times the G1 action scale 0.25 τmax/kp")
     p.add_argument("--max-clf-value", type=float, default=None, help="end an episode whose V exceeds this")
-    p.add_argument(
-        "--clf-width",
-        type=float,
-        default=None,
-        metavar="ETA_MAX",
-        help="the CLF kernels' error scale η_max, η̇_max = 2 η_max (smaller: tracking weighs more)",
-    )
+    p.add_argument("--clf-width", type=float, default=None, metavar="ETA_MAX",
+                   help="the CLF kernels' error scale η_max, η̇_max = 2 η_max (smaller: tracking weighs more)")
     p.add_argument("--velocity-reward", type=float, default=None, metavar="WEIGHT",
                    help="weight of the (ours, not the paper's) forward-speed tracking reward")  # fmt: skip
     args = p.parse_args(argv)
