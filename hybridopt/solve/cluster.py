@@ -61,6 +61,10 @@ ALLOWED_FAILURES = 1
 WORK_STEALING = False
 # what Dask logs: its own warnings while a stopped solve closes its cluster say nothing the user needs
 DASK_LOG_LEVEL = logging.ERROR
+# what a local cluster's worker logs as an error but is not one there: its scheduler lives in the process that
+# started it, so a heartbeat that cannot reach it means that process is closing the cluster (a stopped solve: the
+# worker's close message may come after its next heartbeat) or has died (and the worker dies with it)
+SCHEDULER_GONE_MESSAGES = ("Failed to communicate with scheduler during heartbeat",)
 
 
 def usable_cores() -> int:
@@ -122,9 +126,25 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(DASK_LOG_LEVEL)
 
 
+class SchedulerGoneFilter(logging.Filter):
+    """Drops a local worker's reports of a scheduler it can no longer reach (:data:`SCHEDULER_GONE_MESSAGES`):
+    printed with their tracebacks they read as a crash of a solve that was stopped as asked."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith(SCHEDULER_GONE_MESSAGES)
+
+
+def quiet_local_worker() -> None:
+    """What a local cluster's worker logs: Dask's errors, less those of a scheduler closing under it."""
+    _quiet_dask()
+    worker_log = logging.getLogger("distributed.worker")
+    if not any(isinstance(f, SchedulerGoneFilter) for f in worker_log.filters):
+        worker_log.addFilter(SchedulerGoneFilter())
+
+
 class SolveWorkerPlugin(WorkerPlugin):
     """Set up each worker of a local cluster this process started: it dies with this process, ignores SIGINT,
-    logs only errors."""
+    logs only errors (:func:`quiet_local_worker`)."""
 
     name = "hybridopt-solve-worker"
 
@@ -132,7 +152,7 @@ class SolveWorkerPlugin(WorkerPlugin):
         self.parent_pid = parent_pid
 
     def setup(self, worker: Any) -> None:
-        _quiet_dask()
+        quiet_local_worker()
         if os.getppid() == self.parent_pid:
             die_with_parent(self.parent_pid)
         if threading.current_thread() is threading.main_thread():

@@ -193,6 +193,24 @@ def test_a_workers_tasks_allocate_from_the_main_heap(client):
     assert heaps == 1
 
 
+def test_a_local_worker_keeps_its_errors_but_not_a_closing_schedulers(client):
+    """A stopped solve closes its cluster's scheduler, and a worker's heartbeat may reach it before the close
+    message does: a local worker drops that report (it printed a traceback under a clean stop), and only that."""
+
+    def kept(message: str) -> bool:  # defined here: sent to the workers by value
+        import logging
+
+        record = logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, message, None, None)
+        return logging.getLogger("distributed.worker").filter(record)
+
+    for message, expected in [
+        ("Failed to communicate with scheduler during heartbeat.", False),
+        ("Compute Failed", True),
+    ]:
+        answers = client.run(kept, message)
+        assert len(answers) == 2 and all(keep is expected for keep in answers.values()), (message, answers)
+
+
 def test_a_failure_names_its_speed(client):
     """The second chain holds 6 m/s, which cannot be walked: the error names it."""
     config, _ = _walk("interleaved")
