@@ -100,7 +100,17 @@ class LibraryClient:
 
     def refresh(self) -> None:
         """Read the metadata again (a library replaced on the server gets a new sha256, and new gaits)."""
-        self.metadata = self._get("").json()
+        response = self._get("")
+        try:
+            metadata = response.json()
+        except ValueError:
+            metadata = None
+        if not isinstance(metadata, dict) or not isinstance(metadata.get("gait_list"), list):
+            raise LibraryClientError(
+                f"{self.url}: not a served gait library (expected http://HOST:PORT/libraries/NAME, whose answer "
+                "lists the library's gaits)"
+            )
+        self.metadata = metadata
         gaits = sorted(self.metadata["gait_list"], key=lambda g: (g["speed"], g["name"]))
         self._names = [g["name"] for g in gaits]
         self._speeds = np.array([g["speed"] for g in gaits], dtype=float)
@@ -121,6 +131,9 @@ class LibraryClient:
         return len(self._names)
 
     def gait(self, name: str) -> RemoteGait:
+        """The stored gait ``name`` (one of :attr:`names`; LibraryClientError for any other name)."""
+        if name not in self._names:
+            raise LibraryClientError(f"{self.url}: no gait {name!r}; gaits: {', '.join(self._names)}")
         key = (self.sha256, name)
         if key not in self._gaits:
             raw = self._get(f"/gaits/{name}").json()

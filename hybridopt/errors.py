@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+# what a solve that cannot merge its gaits into an existing library tells the command line's user to do instead
+# (the service says it in its own terms: :mod:`hybridopt.service.jobs`)
+MERGE_HINT = "pass --replace to replace it by the new gaits alone, or write elsewhere (-o)"
+
 
 class HybridoptError(Exception):
     """Base class of every error hybridopt raises on purpose."""

@@ -11,6 +11,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+# faster than any legged machine or animal runs (a sprinter peaks near 12.4 m/s, a cheetah near 30): a larger
+# number is a typo or a unit mistake, refused before it reaches IPOPT
+MAX_SPEED = 40.0
+
 
 def speed_label(speed: float) -> str:
     """The speed as gait names write it (to 1 mm/s, :func:`hybridopt.solve.continuation.gait_name`)."""
@@ -25,6 +29,9 @@ def speeds_problem(speeds: Sequence[float], standing: bool = False) -> str | Non
     bad = [s for s in speeds if not math.isfinite(s) or s < 0]
     if bad:
         return f"each must be finite and positive (m/s), got {bad[0]}"
+    too_fast = [s for s in speeds if s > MAX_SPEED]
+    if too_fast:
+        return f"each must be at most {MAX_SPEED:g} m/s, got {too_fast[0]:g}"
     if 0.0 in speeds and not (standing and len(speeds) == 1):
         if standing:
             return "a standing problem is solved at the single speed 0"

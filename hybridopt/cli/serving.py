@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-from hybridopt.cli.argument_types import Subcommands, positive_int
+from hybridopt.cli.argument_types import Subcommands, port_number, positive_int
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
@@ -36,7 +36,7 @@ def add_serve(sub: Subcommands) -> None:
     )
     serve.add_argument("directory", nargs="?", default="library", help="directory of .h5 libraries (default library/)")
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    serve.add_argument("--port", type=positive_int, default=8765, help="port (default 8765)")
+    serve.add_argument("--port", type=port_number, default=8765, help="port (default 8765)")
     serve.add_argument("--token", help="bearer token required for POST and DELETE (required off loopback)")
     serve.add_argument("--robots", help="robots directory problems and robot files come from (default robots/)")
     serve.add_argument("--scheduler", metavar="ADDRESS", help="run the jobs' solves on this Dask scheduler")

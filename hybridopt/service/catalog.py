@@ -12,12 +12,13 @@ import hashlib
 import os
 import queue
 import re
+import stat
 import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hybridopt.gaitlib import GaitLibrary
+from hybridopt.gaitlib import GaitLibrary, GaitLibraryError
 from hybridopt.service.store import JobStore
 from hybridopt.service.verification import run_verify
 
@@ -93,19 +94,28 @@ class Catalog:
         return entry if (st.st_ino, st.st_size, st.st_mtime_ns) == entry.stamp else None
 
     def get(self, name: str) -> Entry:
-        """The library ``name``, read again only when its file changed; UnknownLibraryError if there is none."""
+        """The library ``name``, read again only when its file changed; UnknownLibraryError if there is none (what
+        :meth:`names` leaves out is not served either: a folder, a link), GaitLibraryError naming the library, not
+        the server's path, if its file is damaged."""
         path = self.path_of(name)
         try:
-            st = path.stat()
+            st = path.lstat()
         except FileNotFoundError:
-            raise UnknownLibraryError(f"no library {name!r}; libraries: {', '.join(self.names()) or 'none'}") from None
+            st = None
+        if st is None or not stat.S_ISREG(st.st_mode):
+            raise UnknownLibraryError(f"no library {name!r}; libraries: {', '.join(self.names()) or 'none'}")
         stamp = (st.st_ino, st.st_size, st.st_mtime_ns)
         with self._lock:
             entry = self._entries.get(name)
         if entry is not None and entry.stamp == stamp:
             return entry
-        sha = file_sha256(path)
-        entry = Entry(name, path, sha, GaitLibrary.open(path), stamp)
+        try:
+            sha = file_sha256(path)
+            library = GaitLibrary.open(path)
+        except (GaitLibraryError, OSError) as exc:
+            detail = str(exc).replace(str(path), f"{name}.h5").replace(str(self.root), "")
+            raise GaitLibraryError(f"library {name!r} cannot be read: {detail}") from None
+        entry = Entry(name, path, sha, library, stamp)
         with self._lock:
             self._entries[name] = entry
         return entry

@@ -1,6 +1,6 @@
 """How a request's failures become HTTP answers: each error the services raise as its status with the message as
-``detail``, a query or path parameter of the wrong form as a 400 naming it, and a body over the limit as a 413
-before anything reads it.
+``detail``, a query or path parameter of the wrong form as a 400 naming it, a malformed body as a 422 listing its
+fields, and a body over the limit as a 413 before the application reads it.
 """
 
 from __future__ import annotations
@@ -8,7 +8,6 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import FastAPI, Request
-from fastapi.exception_handlers import request_validation_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
@@ -40,20 +39,45 @@ def add_error_handlers(app: FastAPI) -> None:
 
 
 class BodyLimit:
-    """413 for a request that announces a body over ``limit`` bytes, before anything reads it (plain ASGI: the
-    decorator middleware would add its cost to every request)."""
+    """413 for a request whose body is over ``limit`` bytes, before the application reads any of it (plain ASGI:
+    the decorator middleware would add its cost to every request).
+
+    A body that announces its length is refused from its header; one sent in chunks (no ``Content-Length``) or
+    longer than it announced is read here up to the limit, and refused as soon as it passes it, so a client cannot
+    make the server hold more than ``limit`` bytes of a request. What was read is handed on unchanged.
+    """
 
     def __init__(self, app: Any, limit: int) -> None:
         self.app, self.limit = app, limit
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
-        if scope["type"] == "http":
-            length = dict(scope["headers"]).get(b"content-length", b"")
-            if length.isdigit() and int(length) > self.limit:
-                detail = f"request body of {int(length)} bytes; at most {self.limit}"
-                await JSONResponse({"detail": detail}, 413)(scope, receive, send)
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = dict(scope["headers"]).get(b"content-length", b"")
+        if length.isdigit() and int(length) > self.limit:
+            await self._refuse(f"request body of {int(length)} bytes", scope, receive, send)
+            return
+        messages, size = [], 0
+        while True:
+            message = await receive()
+            messages.append(message)
+            if message["type"] != "http.request":
+                break
+            size += len(message.get("body", b""))
+            if size > self.limit:
+                await self._refuse(f"request body of more than {self.limit} bytes", scope, receive, send)
                 return
-        await self.app(scope, receive, send)
+            if not message.get("more_body", False):
+                break
+
+        async def replay() -> dict:
+            return messages.pop(0) if messages else await receive()
+
+        await self.app(scope, replay, send)
+
+    async def _refuse(self, what: str, scope: dict, receive: Any, send: Any) -> None:
+        await JSONResponse({"detail": f"{what}; at most {self.limit}"}, 413)(scope, receive, send)
 
 
 def _error(status: int) -> Any:
@@ -66,9 +90,14 @@ def _error(status: int) -> Any:
 
 async def _bad_parameters(request: Request, exc: RequestValidationError) -> JSONResponse:
     """A query or path parameter of the wrong form is a bad request (400) whose detail names each parameter and
-    what it must be; a malformed body keeps FastAPI's 422 with its field-by-field list."""
+    what it must be; a malformed body is a 422 listing each field and what it must be. Neither quotes the input
+    back: it may be large, and numbers such as NaN have no JSON form."""
     errors = exc.errors()
     if errors and all(e.get("loc", ("",))[0] in ("query", "path") for e in errors):
         detail = "; ".join(f"{e['loc'][-1]}: {e['msg']}" for e in errors)
         return JSONResponse({"detail": detail}, status_code=400)
-    return await request_validation_exception_handler(request, exc)
+    fields = [
+        {"loc": [str(part) for part in e.get("loc", ())], "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+        for e in errors
+    ]
+    return JSONResponse({"detail": fields}, status_code=422)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hybridopt.errors import MERGE_HINT
 from hybridopt.gaitlib import library_lock
 from hybridopt.service.catalog import file_sha256
 from hybridopt.service.problems import Problem
@@ -179,7 +180,7 @@ class JobManager:
         """Stop a queued or running job (no effect on a finished one); waits up to ``wait_s`` for it to stop."""
         job = self.store.get(job_id)
         if job is None:
-            raise UnknownJobError(job_id)
+            raise UnknownJobError(f"no job {job_id!r}")
         with self._lock:
             run = self._running.get(job_id)
         if run is not None:
@@ -232,7 +233,16 @@ class JobManager:
                 run.done.set()
 
     def _finish(self, job_id: str, state: str, **values: Any) -> None:
+        if isinstance(values.get("error"), str):
+            values["error"] = self._public_error(values["error"], job_id)
         self.store.update(job_id, state=state, finished=time.time(), **values)
+
+    def _public_error(self, error: str, job_id: str) -> str:
+        """A job's error as its client reads it: files of the served directory by their names there, not the
+        server's paths, and the API's advice where the command line's would name flags the API does not have."""
+        work = self.root / JOBS_DIR / job_id
+        error = error.replace(f"{work}{os.sep}", "").replace(f"{self.root}{os.sep}", "")
+        return error.replace(MERGE_HINT, "give the job another library name ('name'), or all of the problem's speeds")
 
     def _run(self, job_id: str, run: _Running, request: JobRequest) -> None:
         if run.stop_state is not None:

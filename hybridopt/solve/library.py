@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from hybridopt.errors import HybridoptError
+from hybridopt.errors import MERGE_HINT, HybridoptError
 from hybridopt.gaitlib import GaitData, GaitLibrary, GaitLibraryError, LibraryHeader, library_lock, write_library
 from hybridopt.library_problem import library_header
 from hybridopt.model.robot import Robot, load_robot
@@ -105,7 +105,7 @@ def solve_problem(
 def _gaits_kept(path: Path, header: LibraryHeader) -> tuple[dict[str, GaitData], GaitData | None]:
     """The gaits and the standing pose of the existing library at ``path``, which a partial solve keeps, if it is
     a library of the same problem (the same problem text, robot model, joints and outputs); else MergeError."""
-    hint = "pass --replace to replace it by the new gaits alone, or write elsewhere (-o)"
+    hint = MERGE_HINT
     try:
         old = GaitLibrary.open(path)
     except GaitLibraryError as e:

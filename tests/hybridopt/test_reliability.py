@@ -359,6 +359,7 @@ def test_arguments_that_would_check_nothing_are_refused(argv: list[str], message
         (["0.5", "0.5"], "speed 0.5 is given twice"),
         (["0.4501", "0.4502"], "speed 0.4502 and 0.4501 are the same gait (v0_450)"),
         (["nan"], "finite and positive"),
+        (["1e308"], "at most 40 m/s, got 1e+308"),
     ],
 )
 def test_bad_speeds_on_the_command_line_are_refused_before_the_build(speeds, message, capsys, no_build, tmp_path):

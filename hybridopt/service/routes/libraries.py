@@ -92,8 +92,8 @@ def add_library_routes(app: FastAPI, svc: Callable[[], Services], entry_of: Call
     async def reference(
         lib: str,
         speed: Annotated[float, Query(description="m/s, within the library's speed range")],
-        rate: Annotated[float, Query(gt=0, le=2000, description="samples per second")] = 200.0,
-        periods: Annotated[float, Query(gt=0, le=100, description="stored steps to sample")] = 2.0,
+        rate: Annotated[float, Query(gt=0, le=2000, allow_inf_nan=False, description="samples per second")] = 200.0,
+        periods: Annotated[float, Query(gt=0, le=100, allow_inf_nan=False, description="stored steps to sample")] = 2.0,
         interpolate: bool = False,
         format: Annotated[
             Literal["json", "binary"],

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from hybridopt.cli import main
-from hybridopt.client import LibraryClient, is_url
+from hybridopt.client import LibraryClient, LibraryClientError, is_url
 from hybridopt.gaitlib import GaitLibrary
 from hybridopt.service.problems import MAX_YAML_BYTES
 from tests import ROOT
@@ -387,6 +387,23 @@ def test_bad_requests_are_named_4xx(http):
     for path in ("/libraries/..%2F..%2Fetc%2Fpasswd", "/libraries/rabbit_walk/gaits/..%2F..%2Fg1_run"):
         assert http.get(path).status_code in (400, 404), path
     assert http.get("/jobs/nope").status_code == 404
+    for bad in ("periods", "rate"):
+        response = http.get("/libraries/rabbit_walk/reference", params={"speed": 0.5, bad: "nan"})
+        assert response.status_code == 400 and response.json()["detail"] == f"{bad}: Input should be a finite number"
+    unknown = http.delete("/jobs/deadbeef0000", headers=AUTH)
+    assert unknown.status_code == 404 and unknown.json()["detail"] == "no job 'deadbeef0000'"
+
+
+def test_speeds_no_gait_can_have_are_refused_as_json(http):
+    """NaN and 1e400 (infinite) have no JSON form, so the 422 does not quote them back; 1e308 is a number but no
+    speed a legged robot runs at."""
+    for raw in (b"[NaN]", b"[1e400]"):
+        body = b'{"problem": "rabbit/walk", "speeds": ' + raw + b"}"
+        response = http.post("/jobs", content=body, headers={**AUTH, "Content-Type": "application/json"})
+        assert response.status_code == 422, response.text
+        assert response.json()["detail"][0]["loc"] == ["body", "speeds", "0"]
+    response = _post(http, {"problem": "rabbit/walk", "speeds": [1e308, 5.0]})
+    assert response.status_code == 400 and "at most 40 m/s" in response.json()["detail"]
 
 
 def _post(http, body: dict, auth: bool = True) -> httpx.Response:
@@ -398,6 +415,27 @@ def test_writes_need_the_token(http):
     wrong = http.post("/jobs", json={"problem": "rabbit/walk"}, headers={"Authorization": "Bearer wrong"})
     assert wrong.status_code == 401
     assert http.delete("/jobs/whatever").status_code == 401
+    malformed = http.post("/jobs", content=b"{bad", headers={"Content-Type": "application/json"})
+    assert malformed.status_code == 401  # refused from its headers: a body that may not write is not parsed
+
+
+def _chunks(total: int, size: int = 16384) -> Iterator[bytes]:
+    """A request body sent in chunks, without a Content-Length to refuse it by."""
+    yield b'{"problem": "'
+    for _ in range(total // size):
+        yield b"x" * size
+    yield b'"}'
+
+
+def test_a_body_over_the_limit_is_refused_however_it_is_sent(http):
+    announced = http.post("/jobs", content=b"x" * (3 * MAX_YAML_BYTES), headers=AUTH)
+    assert announced.status_code == 413
+    chunked = http.post("/jobs", content=_chunks(50 * 2**20), headers={**AUTH, "Content-Type": "application/json"})
+    assert chunked.status_code == 413 and "at most" in chunked.json()["detail"]
+    unauthorized = http.post("/jobs", content=_chunks(50 * 2**20), headers={"Content-Type": "application/json"})
+    assert unauthorized.status_code == 401
+    small = http.post("/jobs", content=_chunks(1000), headers={**AUTH, "Content-Type": "application/json"})
+    assert small.status_code == 400 and "neither a problem name" in small.json()["detail"]  # read whole, then checked
 
 
 def test_bad_problems_are_refused_with_named_errors(http):
@@ -460,6 +498,17 @@ def test_failed_job_publishes_nothing_and_names_the_constraints(http, served):
     assert not (served / "rabbit_fail.h5").exists() and not any((served / ".jobs").iterdir())
 
 
+def test_a_job_that_cannot_merge_says_so_in_the_apis_terms(http, served):
+    """Gaits of another problem cannot join a library: the job fails with the reason, the library is untouched,
+    and the error shows neither the server's paths nor the command line's flags."""
+    before = (served / "rabbit_run.h5").read_bytes()
+    job_id = _post(http, {"problem": "rabbit/walk", "speeds": [0.45], "name": "rabbit_run"}).json()["id"]
+    job = wait_job(http, job_id, ("succeeded", "failed"))
+    assert job["state"] == "failed" and "cannot merge" in job["error"], job["error"]
+    assert str(served) not in job["error"] and "--replace" not in job["error"] and "'name'" in job["error"]
+    assert (served / "rabbit_run.h5").read_bytes() == before
+
+
 def test_queue_limit_and_a_job_cancelled_midway(http, server, served):
     """The server takes one running and one queued job (429 beyond); a G1 solve stopped while it runs publishes
     nothing and leaves no process behind."""
@@ -502,6 +551,39 @@ def test_restart_reports_a_running_job_as_interrupted(tmp_path):
         second.stop()
 
 
+def test_what_the_listing_leaves_out_is_not_served_and_damage_names_no_path(tmp_path):
+    """A folder named like a library and a link to a file outside are not served (404, as the listing leaves them
+    out); a damaged library is the server's error (500), named by the library, the server's paths kept to itself."""
+    directory = tmp_path / "library"
+    directory.mkdir()
+    shutil.copy(ROOT / "library" / "rabbit_walk.h5", directory)
+    shutil.copy(ROOT / "library" / "rabbit_run.h5", tmp_path / "outside.h5")
+    (directory / "folder.h5").mkdir()
+    (directory / "linked.h5").symlink_to(tmp_path / "outside.h5")
+    (directory / "damaged.h5").write_bytes((ROOT / "library" / "rabbit_walk.h5").read_bytes()[:20000])
+    server = Server(directory)
+    try:
+        for name in ("folder", "linked"):
+            for path in (f"/libraries/{name}", f"/libraries/{name}/library.h5"):
+                response = server.http.get(path)
+                assert response.status_code == 404 and "rabbit_walk" in response.json()["detail"], path
+        damaged = server.http.get("/libraries/damaged")
+        assert damaged.status_code == 500 and "library 'damaged' cannot be read" in damaged.json()["detail"]
+        assert str(tmp_path) not in damaged.text
+        listing = server.http.get("/libraries")
+        assert listing.status_code == 200 and str(tmp_path) not in listing.text
+        by_name = {row["name"]: row for row in listing.json()}
+        assert sorted(by_name) == ["damaged", "rabbit_walk"] and "error" in by_name["damaged"]
+    finally:
+        server.stop()
+
+
+def test_a_port_beyond_65535_is_named(served, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["serve", str(served), "--port", "70000"])
+    assert exit_.value.code == 2 and "expected a port from 1 to 65535, got 70000" in capsys.readouterr().err
+
+
 def test_off_loopback_needs_a_token(served, capsys):
     assert main(["serve", str(served), "--host", "0.0.0.0", "--port", str(_free_port())]) == 2
     assert "--token" in capsys.readouterr().err
@@ -538,6 +620,11 @@ def test_client_has_the_reader_api(server, served, tmp_path):
         assert client.fetch() == path  # cached
         with pytest.raises(ValueError, match="outside"):
             client.interpolate(5.0)
+        with pytest.raises(LibraryClientError, match=r"no gait '\.\./\.\./\.\./health'"):
+            client.gait("../../../health")
+    for not_a_library in (server.url, f"{server.url}/libraries"):
+        with pytest.raises(LibraryClientError, match="not a served gait library"):
+            LibraryClient(not_a_library, cache_dir=tmp_path)
 
 
 def test_train_reads_a_served_library(server, monkeypatch, tmp_path):
