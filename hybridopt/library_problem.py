@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hybridopt.errors import ConfigError
 from hybridopt.gaitlib import GaitLibrary, LibraryHeader
 from hybridopt.problem import ProblemConfig, load_problem
 
@@ -27,5 +28,10 @@ def library_header(robot, config: ProblemConfig) -> LibraryHeader:
 
 
 def problem_of(library: GaitLibrary, robot_file: Path) -> ProblemConfig:
-    """The problem stored in the library, resolved as if it lived beside the robot file."""
-    return load_problem(robot_file.parent / "__stored_problem__.yaml", text=library.header.problem_yaml)
+    """The problem stored in the library, resolved as if it lived beside the robot file; a ConfigError in it names
+    the library's ``problem_yaml`` attribute, not the file name it was resolved under."""
+    resolved_as = robot_file.parent / "__stored_problem__.yaml"
+    try:
+        return load_problem(resolved_as, text=library.header.problem_yaml)
+    except ConfigError as exc:
+        raise ConfigError(f"{library.path or 'library'} (its stored problem_yaml)", exc.key, exc.problem) from None

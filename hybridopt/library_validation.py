@@ -8,6 +8,7 @@ bad input before any file exists and a reader names what a damaged file breaks.
 from __future__ import annotations
 
 import itertools
+from collections import Counter
 
 import numpy as np
 
@@ -112,10 +113,21 @@ def _validate_header(h: LibraryHeader) -> None:
     )
 
 
+def _common_widths(gaits: list[GaitData]) -> dict[str, int]:
+    """The widths of q and v that most gaits have: the header does not record them, and a gait that differs is
+    the one to name (taking the first gait's would blame every healthy gait after a damaged first one)."""
+    dims: dict[str, int] = {}
+    for key in ("q", "v"):
+        widths = Counter(np.shape(g_arr)[-1] for g in gaits if np.ndim(g_arr := getattr(g, key)) == 2)
+        if widths:
+            dims[f"n{key}"] = widths.most_common(1)[0][0]
+    return dims
+
+
 def validate_library(header: LibraryHeader, gaits: dict[str, GaitData], standing: GaitData | None) -> None:
     _validate_header(header)
     _check(len(gaits) >= 1, "library", "needs at least one gait")
-    dims: dict[str, int] = {}
+    dims = _common_widths([*gaits.values(), *([standing] if standing is not None else [])])
     for name, g in gaits.items():
         _validate_gait(name, g, header, dims)
     if standing is not None:

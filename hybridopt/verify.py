@@ -11,6 +11,7 @@ gait and the standing pose, and the period the library shares. The checks of one
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from hybridopt.gaitlib import GaitLibrary
@@ -36,9 +37,14 @@ __all__ = [
 ]
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+ROBOT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 
 
 def find_robot_file(robot_name: str) -> Path:
+    """``robots/<robot_name>/robot.yaml`` under the working directory or the repository; the name comes from a
+    library's header, so it must be a plain directory name, not a path."""
+    if not ROBOT_NAME.fullmatch(robot_name):
+        raise ValueError(f"robot name {robot_name!r} (from the library's header): expected a plain name; pass --robot")
     for root in (Path.cwd(), REPO_ROOT):
         candidate = root / "robots" / robot_name / "robot.yaml"
         if candidate.is_file():

@@ -53,6 +53,6 @@ def main(argv: list[str] | None = None) -> int:
     except Terminated:
         print(f"hybridopt {args.command}: terminated (SIGTERM); stopped", file=sys.stderr)
         return EXIT_TERMINATED
-    except (HybridoptError, FileNotFoundError, ValueError) as exc:
+    except (HybridoptError, OSError, ValueError) as exc:  # OSError: a missing, existing or unreadable file, named
         print(f"hybridopt: error: {exc}", file=sys.stderr)
         return 2

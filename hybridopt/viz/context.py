@@ -3,6 +3,7 @@ needs to give the stored numbers a meaning (which frame an output is, which cont
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,13 +29,19 @@ class LibraryContext:
     def select(self, speed: float | None = None, name: str | None = None) -> Gait:
         """The gait named ``name``, else the one nearest ``speed``, else the middle gait of the library.
 
-        An unknown name is a ``ValueError`` (the CLI reports those cleanly) listing the gaits there are."""
+        An unknown name is a ``ValueError`` (the CLI reports those cleanly) listing the gaits there are, and so is a
+        speed outside the library's speeds: its nearest gait would be one end of the library, shown without a word."""
         lib = self.library
         if name is not None:
             if name not in lib.names:
                 raise ValueError(f"{self.path}: no gait {name!r}; gaits: {', '.join(lib.names)}")
             return lib.gait(name)
         if speed is not None:
+            low, high = float(lib.speeds[0]), float(lib.speeds[-1])
+            if not (math.isfinite(speed) and low <= speed <= high):
+                raise ValueError(
+                    f"{self.path}: speed {speed:g} m/s is outside the library's speeds ({low:g} to {high:g} m/s)"
+                )
             return lib.nearest(speed)
         return lib.gait(lib.names[len(lib.names) // 2])
 
@@ -47,6 +54,8 @@ def open_context(path: str | Path, robot_file: str | Path | None = None) -> Libr
     library = GaitLibrary.open(path)
     robot_path = Path(robot_file) if robot_file else find_robot_file(library.header.robot)
     robot = load_robot(robot_path)
+    if robot.name != library.header.robot:
+        raise ValueError(f"{path}: a library of robot {library.header.robot!r}, not of {robot.name!r} ({robot_path})")
     if robot.model_sha256 != library.header.robot_model_sha256:
         warnings.warn(f"{path}: solved for another version of robot {robot.name!r} ({robot_path})", stacklevel=2)
     return LibraryContext(library, robot, problem_of(library, robot_path), Path(path))

@@ -247,6 +247,62 @@ def test_damaged_bytes_inside_a_library_are_a_named_error(tmp_path: Path, capsys
             GaitLibrary.open(bad)
 
 
+def _edited_copy(tmp_path: Path, name: str, edit) -> Path:
+    import h5py
+
+    path = tmp_path / name
+    shutil.copy(WALK_LIBRARY, path)
+    with h5py.File(path, "r+") as f:
+        edit(f)
+    return path
+
+
+def _touched(path: Path) -> Path:
+    path.write_text("a file, not a folder")
+    return path
+
+
+def _narrow_q(f) -> None:
+    q = f["gaits/v0_150/q"][:, :3]
+    del f["gaits/v0_150/q"]
+    f["gaits/v0_150/q"] = q
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        # the damaged gait is named, not the healthy ones after it
+        (lambda d: ["inspect", str(_edited_copy(d, "q.h5", _narrow_q))], "gait 'v0_150', array q: shape (26, 3)"),
+        # the stored problem is the library's attribute, not a file beside the robot
+        (
+            lambda d: [
+                "plot",
+                str(_edited_copy(d, "p.h5", lambda f: f.attrs.update(problem_yaml="a: [x"))),
+                "-o",
+                str(d / "x.png"),
+            ],
+            "(its stored problem_yaml): <top level>: not valid YAML",
+        ),
+        # a robot name from a header is a name, not a path to follow
+        (
+            lambda d: ["verify", str(_edited_copy(d, "r.h5", lambda f: f.attrs.update(robot="../../etc")))],
+            "robot name '../../etc' (from the library's header): expected a plain name",
+        ),
+        (lambda d: ["plot", str(WALK_LIBRARY), "--speed", "99", "-o", str(d / "x.png")], "speed 99 m/s is outside"),
+        (lambda d: ["plot", str(WALK_LIBRARY), "--speed", "nan", "-o", str(d / "x.png")], "speed nan m/s is outside"),
+        (
+            lambda d: ["export", str(G1_LIBRARY), "-o", str(d / "x"), "--robot", str(WALK.parent / "robot.yaml")],
+            "a library of robot 'g1', not of 'rabbit'",
+        ),
+        (lambda d: ["export", str(WALK_LIBRARY), "-o", str(_touched(d / "notes.txt"))], "File exists"),
+    ],
+)
+def test_library_commands_name_what_is_wrong_in_one_line(tmp_path: Path, argv, message: str, capsys):
+    assert main(argv(tmp_path)) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+
+
 # ------------------------------------------------------------------------------------ 7. partial re-solves merge
 def test_a_partial_solve_merges_into_the_library_unless_replace(tmp_path: Path, capsys):
     out = tmp_path / "walk.h5"
