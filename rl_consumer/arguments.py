@@ -49,6 +49,8 @@ PLAY_RULES: dict[str, Rule] = {
     "envs_per_speed": _AT_LEAST_1,
     "push": (lambda v: v >= 0, "0 (no pushes) or more m/s"),
     "speeds": (lambda v: v > 0, "speeds > 0 m/s"),
+    "seconds": (lambda v: v > 0, "a duration > 0 s"),
+    "episodes_per_speed": _AT_LEAST_1,
 }
 
 
@@ -90,7 +92,8 @@ def check_speeds(library: GaitLibrary, speeds: Sequence[float]) -> None:
         raise ValueError(f"speed {outside[0]} m/s is outside the library's range [{lo:g}, {hi:g}] m/s ({library.path})")
 
 
-def fail(prog: str, message: str) -> NoReturn:
-    """Exit 2 with one line naming the program and the problem (argparse's convention, without the usage)."""
+def fail(prog: str, message: str, code: int = 2) -> NoReturn:
+    """Exit ``code`` (2: bad input, argparse's convention; 130: interrupted) with one line naming the program and
+    the problem."""
     print(f"{prog}: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
+    raise SystemExit(code)

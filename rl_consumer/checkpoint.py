@@ -22,6 +22,9 @@ from rsl_rl.runners import OnPolicyRunner
 
 # what OnPolicyRunner.save writes (rsl-rl 5.x and 6.x) and apply_checkpoint reads
 REQUIRED_KEYS = ("actor_state_dict", "critic_state_dict", "optimizer_state_dict", "iter")
+# how a file torch.load reads begins: torch.save's zip archive, or a pickle (torch's legacy format), which the
+# restricted unpickler then judges
+ZIP_MAGIC, PICKLE_PROTOCOL = b"PK\x03\x04", b"\x80"
 
 
 class CheckpointError(ValueError):
@@ -34,6 +37,10 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, An
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if head != ZIP_MAGIC and not head.startswith(PICKLE_PROTOCOL):  # text, noise: no checkpoint, not a hostile one
+        raise CheckpointError(f"{path}: not a torch checkpoint (neither torch's zip format nor a pickle)")
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as e:
@@ -43,7 +50,7 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, An
             f"{path}: refused to load: it holds more than tensors and plain data ({what}); only checkpoints "
             "train.py wrote are loaded"
         ) from None
-    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as e:
+    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, KeyError) as e:
         raise CheckpointError(f"{path}: not a readable torch checkpoint ({type(e).__name__}: {e})") from None
     if not isinstance(data, dict):
         raise CheckpointError(f"{path}: not an rsl-rl checkpoint (a {type(data).__name__}, not a dict)")

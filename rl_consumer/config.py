@@ -328,7 +328,18 @@ def load_run_config(run_dir: str | Path) -> TrainConfig:
     sim = data.setdefault("env", {}).setdefault("sim", {})
     if "body_collision" not in sim:  # saved before links collided as capsules: it trained on the meshes
         sim["body_collision"] = "meshes"
-    return from_dict(TrainConfig, data)
+    cfg = from_dict(TrainConfig, data)
+    cfg.env.library = str(_library_path(cfg.env.library))
+    return cfg
+
+
+def _library_path(library: str) -> Path:
+    """A run's library as config.json names it; a relative name that is not there from the working directory is
+    the repository's (the shipped policy names ``library/g1_run.h5``, and runs from anywhere)."""
+    path = Path(library)
+    if path.is_absolute() or path.exists() or not (REPO_ROOT / path).exists():
+        return path
+    return REPO_ROOT / path
 
 
 def _dataclass_type(cls: type, name: str) -> type | None:

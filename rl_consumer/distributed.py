@@ -9,6 +9,7 @@ the CPU, so the same path runs (and is tested) on a machine without a GPU.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
@@ -35,7 +36,19 @@ def rank_device(device: str) -> str:
 
 
 class DistributedRunner(OnPolicyRunner):
-    """rsl-rl's on-policy runner, joining the process group with the backend that fits its device."""
+    """rsl-rl's on-policy runner, joining the process group with the backend that fits its device, and writing
+    each checkpoint whole or not at all (:meth:`save`)."""
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        """rsl-rl's save, into a temporary file renamed onto ``path`` once complete: a Ctrl-C or a crash during
+        ``torch.save`` left a cut-off newest ``model_<it>.pt``, which resume, play and ship then picked."""
+        final = Path(path)
+        partial = final.with_name(f".{final.name}.partial")
+        try:
+            super().save(str(partial), infos)
+            os.replace(partial, final)
+        finally:
+            partial.unlink(missing_ok=True)
 
     def _configure_multi_gpu(self) -> None:
         self.gpu_world_size = world_size()

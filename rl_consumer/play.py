@@ -157,6 +157,18 @@ def evaluate_episodes(
         env.close()
 
 
+def record_path_problem(path: Path) -> str | None:
+    """What keeps a rollout from being written to ``path``, or None."""
+    if path.suffix != ".npz":
+        return "a rollout is written as .npz"
+    parent = next((p for p in path.parents if p.exists()), Path("."))
+    if path.exists() and not path.is_file():
+        return "exists and is not a file"
+    if not parent.is_dir():
+        return f"{parent} is not a directory"
+    return None
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("path", help="run directory (latest model_*.pt) or checkpoint file")
@@ -180,15 +192,18 @@ def main(argv: list[str] | None = None) -> None:
     check_play_arguments(a)
     if a.eval:
         speeds = a.speeds or [1.5, 2.0, 2.5]
-        episodes, seconds = a.episodes_per_speed or 4, a.seconds or 20.0
-        if episodes < 1 or not seconds > 0:
-            fail("play.py", "--episodes-per-speed must be at least 1 and --seconds > 0")
+        episodes = 4 if a.episodes_per_speed is None else a.episodes_per_speed
+        seconds = 20.0 if a.seconds is None else a.seconds
+        if a.record is not None:  # checked before minutes of rollout, not after
+            wrong = record_path_problem(Path(a.record))
+            if wrong is not None:
+                fail("play.py", f"--record {a.record}: {wrong}")
         try:
             randomize = not a.no_randomization
             checkpoint, metrics = evaluate_episodes(
                 a.path, speeds, episodes, seconds, randomize, a.push, a.record, a.library
             )
-        except (CheckpointError, GaitLibraryError, FileNotFoundError, ValueError) as e:
+        except (CheckpointError, GaitLibraryError, OSError, ValueError) as e:
             fail("play.py", str(e))
         physics = "nominal physics" if a.no_randomization else "randomized physics"
         pushes = f", ±{a.push:g} m/s pushes" if a.push else ""

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import torch
 
+from hybridopt.gaitlib import GaitLibraryError
+from rl_consumer.arguments import check_library, check_speeds, fail
 from rl_consumer.config import ActionConfig, EnvConfig
 from rl_consumer.env import G1RunEnv
 from rl_consumer.evaluate import SpeedResult, eval_config, evaluate, format_results
@@ -66,6 +68,11 @@ def main(argv: list[str] | None = None) -> None:
     a = p.parse_args(argv)
     if a.envs_per_speed < 1 or a.seconds <= 0 or a.action_noise < 0 or a.action_scale <= 0:
         p.error("--envs-per-speed must be >= 1, --seconds and --action-scale > 0, --action-noise >= 0")
+    for library in a.libraries:  # every library and speed checked before the first minute of simulation
+        try:
+            check_speeds(check_library(library), a.speeds)
+        except (GaitLibraryError, ValueError) as e:
+            fail("playback.py", str(e))
     torch.set_num_threads(1)
     for library in a.libraries:
         start = time.perf_counter()

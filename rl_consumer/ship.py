@@ -1,6 +1,7 @@
 """Ship a trained run as a policy folder: ``python rl_consumer/ship.py RUN_DIR policies/g1_run``.
 
-Writes, into the policy folder (replacing what an earlier shipping of the run wrote there):
+Writes the policy folder whole or not at all: everything is made in a temporary folder beside it, which then takes
+its place (an existing folder only with ``--replace``; never the run directory itself). It holds:
 
 - the run's latest checkpoint ``model_<it>.pt`` and its ``config.json`` (``play.py policies/g1_run`` and
   ``train.py --resume policies/g1_run`` read them as they read a run directory);
@@ -19,11 +20,14 @@ import json
 import os
 import platform
 import shutil
+import tempfile
 from pathlib import Path
 
 import torch
 
-from rl_consumer.checkpoint import load_checkpoint
+from hybridopt.gaitlib import GaitLibraryError
+from rl_consumer.arguments import fail
+from rl_consumer.checkpoint import CheckpointError, load_checkpoint
 from rl_consumer.config import load_run_config, to_dict
 from rl_consumer.curves import curves, plot, training_seconds
 from rl_consumer.env import G1RunEnv
@@ -32,16 +36,38 @@ from rl_consumer.play import load_policy
 from rl_consumer.train import latest_checkpoint
 
 
-def ship(run_dir: str | Path, out_dir: str | Path, note: str = "") -> Path:
+class ShipError(ValueError):
+    """A run that cannot be shipped, or a destination it may not be shipped to; the message names which."""
+
+
+def ship(run_dir: str | Path, out_dir: str | Path, note: str = "", replace: bool = False) -> Path:
     """Copy, export and describe the run's latest checkpoint (or the checkpoint ``run_dir`` names) into
-    ``out_dir``; returns the checkpoint written."""
+    ``out_dir``; returns the checkpoint written. ``out_dir`` must not exist yet unless ``replace``."""
     checkpoint = latest_checkpoint(run_dir)  # or the checkpoint file given
-    run_dir, out = checkpoint.parent, Path(out_dir)
+    run_dir, out = checkpoint.parent.resolve(), Path(out_dir).resolve()
+    if out == run_dir or out.is_relative_to(run_dir) or run_dir.is_relative_to(out):
+        raise ShipError(f"{out_dir}: the policy folder and the run directory {run_dir} must not hold one another")
+    if out.exists() and not out.is_dir():
+        raise ShipError(f"{out_dir}: exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not replace:
+        raise ShipError(f"{out_dir}: exists; pass --replace to replace it by this run's policy")
     cfg = load_run_config(run_dir)
     state = load_checkpoint(checkpoint)
-    out.mkdir(parents=True, exist_ok=True)
-    for old in out.glob("model_*.pt"):
-        old.unlink()
+    data = curves(run_dir)
+    if not data:
+        raise ShipError(f"{run_dir}: no tensorboard log to draw the learning curves and time the training from")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.shipping-", dir=out.parent))
+    try:
+        _write_policy(staging, checkpoint, cfg, state, data, note)
+        _swap_in(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return out / checkpoint.name
+
+
+def _write_policy(out: Path, checkpoint: Path, cfg, state: dict, data: dict, note: str) -> None:
+    run_dir = checkpoint.parent
     shutil.copy2(checkpoint, out / checkpoint.name)
     (out / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
     env_cfg = copy.deepcopy(cfg.env)
@@ -53,13 +79,27 @@ def ship(run_dir: str | Path, out_dir: str | Path, note: str = "") -> Path:
         error = onnx_torch_difference(onnx_path, policy, env.get_observations()["policy"])
     finally:
         env.close()
-    data = curves(run_dir)
     iteration = int(state["iter"])
     steps = (iteration + 1) * cfg.num_steps_per_env * cfg.env.num_envs
     hours = training_seconds(run_dir) / 3600
     plot(data, out / "learning_curves.png", f"{run_dir.name}: {iteration + 1} iterations, {steps / 1e6:.1f}M steps")
     (out / "training.md").write_text(_training_md(cfg, checkpoint, iteration, steps, hours, error, note))
-    return out / checkpoint.name
+
+
+def _swap_in(staging: Path, out: Path) -> None:
+    """``staging`` becomes ``out``; an old ``out`` is moved aside first and removed only once the new one is in."""
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.replaced-{os.getpid()}")
+        os.replace(out, old)
+    try:
+        os.replace(staging, out)
+    except OSError:
+        if old is not None:
+            os.replace(old, out)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _training_md(cfg, checkpoint: Path, iteration: int, steps: int, hours: float, onnx_error: float, note: str) -> str:
@@ -105,9 +145,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("run_dir", help="a train.py run directory (its latest checkpoint is shipped) or a checkpoint in one")
     p.add_argument("out_dir", help="the policy folder, e.g. policies/g1_run")
     p.add_argument("--note", default="", help="a paragraph appended to training.md")
+    p.add_argument("--replace", action="store_true", help="replace an existing policy folder")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
-    print(f"shipped {ship(a.run_dir, a.out_dir, a.note)}")
+    try:
+        shipped = ship(a.run_dir, a.out_dir, a.note, a.replace)
+    except (ShipError, CheckpointError, FileNotFoundError, GaitLibraryError) as e:
+        fail("ship.py", str(e))
+    print(f"shipped {shipped}")
 
 
 if __name__ == "__main__":

@@ -10,13 +10,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
+import shutil
 import time
 from pathlib import Path
 
 import torch
 
 from hybridopt.client import LibraryClient, LibraryClientError, is_url
-from rl_consumer.arguments import check_train_arguments, fail
+from hybridopt.gaitlib import GaitLibraryError
+from rl_consumer.arguments import check_library, check_train_arguments, fail
 from rl_consumer.backend import BACKENDS
 from rl_consumer.checkpoint import CheckpointError, apply_checkpoint, load_checkpoint
 from rl_consumer.config import DEFAULT_LIBRARY, RECIPES, TrainConfig, apply_recipe, load_run_config, to_dict
@@ -26,6 +29,19 @@ from rl_consumer.policy_init import zero_output_layer
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = build_parser()
+    args = p.parse_args(argv)
+    args.defaults = vars(p.parse_args([]))
+    if is_url(args.library):  # a served library: its file, cached by sha256, is what the env reads
+        try:
+            args.library = str(LibraryClient(args.library).fetch())
+        except LibraryClientError as e:
+            fail("train.py", str(e))
+    check_train_arguments(args)
+    return args
+
+
+def build_parser() -> argparse.ArgumentParser:
     d = TrainConfig()
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--library", default=str(DEFAULT_LIBRARY),
@@ -63,14 +79,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="the CLF kernels' error scale η_max, η̇_max = 2 η_max (smaller: tracking weighs more)")
     p.add_argument("--velocity-reward", type=float, default=None, metavar="WEIGHT",
                    help="weight of the (ours, not the paper's) forward-speed tracking reward")  # fmt: skip
-    args = p.parse_args(argv)
-    if is_url(args.library):  # a served library: its file, cached by sha256, is what the env reads
-        try:
-            args.library = str(LibraryClient(args.library).fetch())
-        except LibraryClientError as e:
-            fail("train.py", str(e))
-    check_train_arguments(args)
-    return args
+    return p
 
 
 def make_config(args: argparse.Namespace) -> TrainConfig:
@@ -136,8 +145,9 @@ def train(cfg: TrainConfig, resume: str | None = None, log_dir: Path | None = No
     rank = global_rank()
     env_cfg = dataclasses.replace(cfg.env, seed=cfg.env.seed + rank) if rank else cfg.env
     env = G1RunEnv(env_cfg)
+    log_dir = Path(log_dir or run_dir(cfg))
+    new_run = not log_dir.exists()
     try:
-        log_dir = Path(log_dir or run_dir(cfg))
         if rank == 0:
             log_dir.mkdir(parents=True, exist_ok=True)
             (log_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
@@ -155,20 +165,34 @@ def train(cfg: TrainConfig, resume: str | None = None, log_dir: Path | None = No
             flush=True,
         )
         runner.learn(num_learning_iterations=cfg.iterations, init_at_random_ep_len=True)
+    except KeyboardInterrupt:  # a new run stopped before its first checkpoint has nothing to keep
+        if rank == 0 and new_run and log_dir.is_dir() and not _checkpoints(log_dir):
+            shutil.rmtree(log_dir, ignore_errors=True)
+        raise
     finally:
         env.close()
     return log_dir
 
 
+CHECKPOINT_NAME = re.compile(r"model_(\d+)\.pt")
+
+
 def latest_checkpoint(path: str | Path) -> Path:
-    """The highest-iteration model_<it>.pt in a run directory (or the file itself)."""
+    """The highest-iteration ``model_<it>.pt`` in a run directory (or the file itself); other files, such as a
+    ``model_best.pt`` of the user's, are not checkpoints of the run."""
     path = Path(path)
     if path.is_file():
         return path
-    models = sorted(path.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
-    if not models:
-        raise FileNotFoundError(f"no model_*.pt in {path}")
-    return models[-1]
+    if not path.is_dir():
+        raise FileNotFoundError(f"{path}: no such run directory or checkpoint file")
+    numbered = _checkpoints(path)
+    if not numbered:
+        raise FileNotFoundError(f"no model_<iteration>.pt in {path}")
+    return max(numbered)[1]
+
+
+def _checkpoints(run: Path) -> list[tuple[int, Path]]:
+    return [(int(m[1]), p) for p in run.iterdir() if (m := CHECKPOINT_NAME.fullmatch(p.name)) and p.is_file()]
 
 
 # settings a resumed run may change, as a curriculum does (its config.json then says what it trains with now)
@@ -198,16 +222,44 @@ def resume_config(path: str | Path, args: argparse.Namespace) -> tuple[TrainConf
     return cfg, checkpoint
 
 
+# what a resumed run keeps from its config.json: given on the command line with --resume, they are refused rather
+# than silently not applied
+KEPT_ON_RESUME = (
+    "library", "recipe", "num_envs", "steps_per_env", "seed", "run_name", "save_interval", "device", "backend",
+    "no_clf_decay", "no_compile", "interpolate", "hidden_dims", "init_std", "action_scale",
+)  # fmt: skip
+
+
+def resume_log_dir(checkpoint: Path, cfg: TrainConfig, args: argparse.Namespace) -> Path:
+    """Where a resumed run writes: its own run directory, unless ``--log-dir`` is given or the checkpoint is a
+    shipped policy folder's (ship.py's ``training.md`` beside it), whose files are not a run's to add to: then a
+    new run directory under the log directory."""
+    if args.log_dir != args.defaults["log_dir"] or (checkpoint.parent / "training.md").exists():
+        cfg.log_dir = args.log_dir
+        return run_dir(cfg)
+    return checkpoint.parent
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
+    log_dir = Path(args.log_dir)
+    if log_dir.exists() and not log_dir.is_dir():
+        fail("train.py", f"--log-dir {log_dir}: exists and is not a directory")
     try:
         if args.resume:
+            fixed = [k for k in KEPT_ON_RESUME if getattr(args, k) != args.defaults[k]]
+            if fixed:
+                flags = ", ".join("--" + k.replace("_", "-") for k in fixed)
+                fail("train.py", f"{flags}: a resumed run keeps its own (config.json); start a new run to change it")
             cfg, checkpoint = resume_config(args.resume, args)
-            train(cfg, resume=str(checkpoint), log_dir=checkpoint.parent)
+            check_library(cfg.env.library)
+            train(cfg, resume=str(checkpoint), log_dir=resume_log_dir(checkpoint, cfg, args))
             return
         train(make_config(args), resume=None)
-    except (CheckpointError, FileNotFoundError) as e:
+    except (CheckpointError, FileNotFoundError, GaitLibraryError, ValueError) as e:
         fail("train.py", str(e))
+    except KeyboardInterrupt:
+        fail("train.py", "interrupted (SIGINT); stopped, the last checkpoint written is kept", code=130)
 
 
 if __name__ == "__main__":

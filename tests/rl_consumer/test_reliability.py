@@ -166,6 +166,10 @@ def test_train_arguments_are_checked_before_anything_is_built(argv, message, no_
         (["--speeds", "2.0", "-1"], "argument --speeds: expected speeds > 0 m/s, got -1.0"),
         (["--speeds", "10"], "speed 10.0 m/s is outside the library's range"),
         (["--library", "library/rabbit_walk.h5"], "is a gait library for robot 'rabbit'; this trainer needs 'g1'"),
+        (["--eval", "--seconds", "0"], "argument --seconds: expected a duration > 0 s, got 0.0"),
+        (["--eval", "--episodes-per-speed", "0"], "argument --episodes-per-speed: expected at least 1, got 0"),
+        (["--eval", "--record", "rollout.txt"], "--record rollout.txt: a rollout is written as .npz"),
+        (["--eval", "--record", "/dev/null/r.npz"], "/dev/null is not a directory"),
     ],
 )
 def test_play_arguments_are_checked_before_anything_is_built(tmp_path, library, argv, message, no_env, capsys):
@@ -175,3 +179,92 @@ def test_play_arguments_are_checked_before_anything_is_built(tmp_path, library, 
     assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("play.py: error: ") and message in err and len(err.splitlines()) == 1
+
+
+def test_a_checkpoint_that_is_no_torch_file_is_named_as_such(tmp_path: Path):
+    for name, content in (("text.pt", b"hello world"), ("noise.pt", bytes(range(7, 255)))):
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(CheckpointError, match=rf"{name}: not a torch checkpoint"):
+            load_checkpoint(tmp_path / name)
+
+
+def test_only_numbered_checkpoints_are_the_runs(tmp_path: Path, library: Path):
+    run = _run_dir(tmp_path, library, _checkpoint_like_ours())
+    torch.save(_checkpoint_like_ours(), run / "model_best.pt")
+    (run / ".model_9.pt.partial").write_bytes(b"cut off")
+    assert train_module.latest_checkpoint(run) == run / "model_6.pt"
+    with pytest.raises(FileNotFoundError, match="no such run directory"):
+        train_module.latest_checkpoint(tmp_path / "nowhere")
+
+
+def test_a_checkpoint_is_written_whole_or_not_at_all(tmp_path: Path, monkeypatch):
+    """A save interrupted inside torch.save (a Ctrl-C, a full disk) leaves no cut-off model_<it>.pt for resume,
+    play and ship to pick as the newest, and no temporary file."""
+    from rl_consumer.distributed import DistributedRunner
+
+    runner = DistributedRunner.__new__(DistributedRunner)  # save needs only alg, the iteration and the logger
+    runner.alg = type("Alg", (), {"save": lambda self: _checkpoint_like_ours()})()
+    runner.current_learning_iteration = 7
+    runner.logger = type("Logger", (), {"save_model": lambda self, path, it: None})()
+    runner.save(str(tmp_path / "model_7.pt"))
+    assert load_checkpoint(tmp_path / "model_7.pt")["iter"] == 7
+
+    def interrupted(obj, path, *args, **kwargs):
+        Path(path).write_bytes(b"PK\x03\x04 half a zip")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(torch, "save", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        runner.save(str(tmp_path / "model_8.pt"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model_7.pt"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--num-envs", "2"], "--num-envs: a resumed run keeps its own (config.json)"),
+        (["--seed", "7", "--recipe", "residual"], "--recipe, --seed: a resumed run keeps its own"),
+    ],
+)
+def test_resume_refuses_the_flags_it_would_not_apply(tmp_path, library, extra, message, no_env, capsys):
+    run = _run_dir(tmp_path, library, _checkpoint_like_ours())
+    with pytest.raises(SystemExit) as exit_:
+        train_module.main(["--library", str(library), "--resume", str(run), *extra])
+    assert exit_.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_resuming_a_shipped_policy_writes_a_new_run(tmp_path, library):
+    run = _run_dir(tmp_path, library, _checkpoint_like_ours())
+    args = train_module.parse_args(["--library", str(library), "--resume", str(run)])
+    cfg, checkpoint = train_module.resume_config(run, args)
+    assert train_module.resume_log_dir(checkpoint, cfg, args) == run  # a run continues in its own directory
+    (run / "training.md").write_text("shipped")
+    new = train_module.resume_log_dir(checkpoint, cfg, args)
+    assert new != run and new.parent == Path(args.log_dir)
+
+
+def test_a_log_dir_that_is_a_file_is_refused_first(tmp_path, library, no_env, capsys):
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(SystemExit) as exit_:
+        train_module.main(["--library", str(library), "--log-dir", str(tmp_path / "afile")])
+    assert exit_.value.code == 2 and "exists and is not a directory" in capsys.readouterr().err
+
+
+def test_ship_refuses_its_own_run_directory_and_an_existing_policy(tmp_path, library, capsys):
+    from rl_consumer import ship as ship_module
+
+    run = _run_dir(tmp_path, library, _checkpoint_like_ours())
+    before = sorted(p.name for p in run.iterdir())
+    existing = tmp_path / "policy"
+    existing.mkdir()
+    (existing / "model_1.pt").write_bytes(b"an earlier policy")
+    for out, message in ((run, "must not hold one another"), (existing, "exists; pass --replace")):
+        with pytest.raises(SystemExit) as exit_:
+            ship_module.main([str(run), str(out)])
+        assert exit_.value.code == 2 and message in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        ship_module.main([str(tmp_path / "nowhere"), str(tmp_path / "new")])
+    assert "no such run directory" in capsys.readouterr().err
+    assert sorted(p.name for p in run.iterdir()) == before
+    assert (existing / "model_1.pt").read_bytes() == b"an earlier policy"
+    assert not (tmp_path / "new").exists()

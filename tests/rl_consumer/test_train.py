@@ -193,7 +193,7 @@ def test_resume_a_run_directory_continues_its_iterations_optimizer_and_log(run_d
 
 def test_resume_of_a_folder_without_a_run_is_a_named_error(tmp_path):
     done = _run(["rl_consumer/train.py", "--resume", str(tmp_path), "--iterations", "1"])
-    assert done.returncode == 2 and "no model_*.pt" in done.stderr and "Traceback" not in done.stderr
+    assert done.returncode == 2 and "no model_<iteration>.pt" in done.stderr and "Traceback" not in done.stderr
 
 
 def test_resume_keeps_the_runs_config_but_for_the_learning_settings_given(run_dir):
@@ -213,3 +213,20 @@ def test_resume_can_turn_the_randomization_off(run_dir):
     assert load_train_config(run_dir / "model_1.pt").env.randomization.enabled
     cfg, _ = resume_config(run_dir, parse_args(["--resume", str(run_dir), "--iterations", "1", "--no-randomization"]))
     assert not cfg.env.randomization.enabled
+
+
+def test_ship_writes_a_policy_folder_whole_and_replaces_one_only_when_asked(run_dir, tmp_path):
+    """ship.py makes the folder aside and swaps it in: the checkpoint, config, ONNX with its metadata, curves and
+    training.md; a second shipping onto it needs --replace, and leaves nothing of the first one nor any staging."""
+    out = tmp_path / "policy"
+    done = _run(["rl_consumer/ship.py", str(run_dir), str(out)])
+    assert done.returncode == 0, done.stderr[-3000:]
+    files = {"model_1.pt", "config.json", "policy.onnx", "policy.json", "learning_curves.png", "training.md"}
+    assert files <= {p.name for p in out.iterdir()}
+    (out / "model_0.pt").write_bytes(b"left by an earlier shipping")
+    again = _run(["rl_consumer/ship.py", str(run_dir), str(out)])
+    assert again.returncode == 2 and "pass --replace" in again.stderr and "Traceback" not in again.stderr
+    replaced = _run(["rl_consumer/ship.py", str(run_dir), str(out), "--replace"])
+    assert replaced.returncode == 0, replaced.stderr[-3000:]
+    assert files == {p.name for p in out.iterdir()}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy"]  # no staging or replaced folder left
