@@ -22,6 +22,8 @@ import logging
 import os
 import pickle
 import signal
+import socket
+import sys
 import threading
 from collections import OrderedDict
 from collections.abc import Iterator
@@ -59,12 +61,16 @@ ALLOWED_FAILURES = 1
 # solutions travel, and each steal waits for the victim's answer. With it off, a gait runs on its hinted worker,
 # or on another one only if that worker is gone (the hint is loose)
 WORK_STEALING = False
+# how long an address given by --scheduler may take to answer, and its cluster to have a worker
+CONNECT_TIMEOUT_S = 10.0
+WORKER_WAIT_S = 60.0
 # what Dask logs: its own warnings while a stopped solve closes its cluster say nothing the user needs
 DASK_LOG_LEVEL = logging.ERROR
-# what a local cluster's worker logs as an error but is not one there: its scheduler lives in the process that
-# started it, so a heartbeat that cannot reach it means that process is closing the cluster (a stopped solve: the
-# worker's close message may come after its next heartbeat) or has died (and the worker dies with it)
-SCHEDULER_GONE_MESSAGES = ("Failed to communicate with scheduler during heartbeat",)
+# what a local cluster's worker logs as an error but the solve reports itself, or is not one there. Its scheduler
+# lives in the process that started it, so a heartbeat that cannot reach it means that process is closing the
+# cluster (a stopped solve: the worker's close message may come after its next heartbeat) or has died (and the
+# worker dies with it). A task that raised is reported by the solve, named by its gait, with the reason
+WORKER_MESSAGES_DROPPED = ("Failed to communicate with scheduler during heartbeat", "Compute Failed")
 
 
 def usable_cores() -> int:
@@ -127,15 +133,17 @@ def _quiet_dask() -> None:
 
 
 class SchedulerGoneFilter(logging.Filter):
-    """Drops a local worker's reports of a scheduler it can no longer reach (:data:`SCHEDULER_GONE_MESSAGES`):
-    printed with their tracebacks they read as a crash of a solve that was stopped as asked."""
+    """Drops a local worker's reports of a scheduler it can no longer reach and of a task that raised
+    (:data:`WORKER_MESSAGES_DROPPED`): printed with their tracebacks they read as a crash of a solve that was stopped
+    as asked, or say twice, at length, what the solve's own error says in a line."""
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return not str(record.msg).startswith(SCHEDULER_GONE_MESSAGES)
+        return not str(record.msg).startswith(WORKER_MESSAGES_DROPPED)
 
 
 def quiet_local_worker() -> None:
-    """What a local cluster's worker logs: Dask's errors, less those of a scheduler closing under it."""
+    """What a local cluster's worker logs: Dask's errors, less those the solve reports or that are not errors
+    there (:class:`SchedulerGoneFilter`)."""
     _quiet_dask()
     worker_log = logging.getLogger("distributed.worker")
     if not any(isinstance(f, SchedulerGoneFilter) for f in worker_log.filters):
@@ -165,8 +173,9 @@ def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterat
     here (``n_workers`` processes, default one per usable core) and closed on every way out of the block."""
     _quiet_dask()
     if scheduler is not None:
-        client = Client(scheduler, timeout="30s")  # its workers are the cluster's own: set up as it set them
+        client = _connect(scheduler)  # its workers are the cluster's own: set up as it set them
         try:
+            _wait_for_a_worker(client, scheduler)
             yield client
         finally:
             client.close()
@@ -180,7 +189,7 @@ def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterat
             "distributed.scheduler.work-stealing": WORK_STEALING,
             "distributed.nanny.pre-spawn-environ": spawn_env,
         }
-        with dask.config.set(settings):
+        with dask.config.set(settings), _sigint_held():
             cluster = _local_cluster(n_workers)
         client = Client(cluster)
         client.register_plugin(SolveWorkerPlugin(os.getpid()))
@@ -190,6 +199,67 @@ def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterat
             client.close()
         if cluster is not None:
             cluster.close()
+
+
+class SchedulerError(HybridoptError, ConnectionError):
+    """The cluster of ``--scheduler`` cannot be reached or has no worker; the message names the address."""
+
+
+def _connect(scheduler: str) -> Client:
+    """A client of the scheduler at ``scheduler``: a bad port, or nothing listening there, is said at once rather
+    than after Dask's connection timeout."""
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+
+    scheme, location = parse_address(scheduler)
+    if scheme == "tcp":
+        host, port = parse_host_port(location)
+        if not 0 < int(port) < 65536:
+            raise SchedulerError(f"--scheduler {scheduler}: port {port} is not a TCP port (1 to 65535)")
+        try:
+            socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+        except OSError as exc:
+            raise SchedulerError(f"--scheduler {scheduler}: no scheduler reachable there ({exc})") from None
+    try:
+        return Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+    except OSError as exc:
+        raise SchedulerError(f"--scheduler {scheduler}: {exc}") from None
+
+
+def _wait_for_a_worker(client: Client, scheduler: str) -> None:
+    """Solves are submitted only to a cluster that can run them: one with no worker would wait without a word."""
+    if client.scheduler_info()["workers"]:
+        return
+    print(f"waiting up to {WORKER_WAIT_S:g} s for a worker of {scheduler} ...", file=sys.stderr, flush=True)
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+    except TimeoutError:
+        raise SchedulerError(
+            f"--scheduler {scheduler}: the cluster has no worker after {WORKER_WAIT_S:g} s; start one with "
+            f"`dask worker {scheduler} --nthreads 1`"
+        ) from None
+
+
+@contextlib.contextmanager
+def _sigint_held() -> Iterator[None]:
+    """A Ctrl-C while a local cluster starts is held until it has started (or failed to), then raised: mid-start it
+    left a half-built cluster that nothing could close (Dask's exit hook then failed on it, with a traceback). Off
+    the main thread (no signals arrive there) nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    except Exception:
+        if held:  # a terminal's Ctrl-C reaches the starting workers too, and the start fails of it
+            raise KeyboardInterrupt from None
+        raise
+    finally:
+        signal.signal(signal.SIGINT, handler)
+    if held:
+        raise KeyboardInterrupt
 
 
 def _local_cluster(n_workers: int | None) -> LocalCluster:

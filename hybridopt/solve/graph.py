@@ -18,6 +18,7 @@ while the lane's worker runs the relaxed stage), so each is done by the time its
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -288,7 +289,12 @@ def solve_on_cluster(
         if n_lanes < len(workers) and by_index:  # a worker has no lane: the side task runs there beside the chains
             submit_side(by_index[0])
 
-        build_s, n_variables, n_constraints = builds[0].result() if builds else (0.0, 0, 0)
+        try:
+            build_s, n_variables, n_constraints = builds[0].result() if builds else (0.0, 0, 0)
+        except Exception as exc:  # the problem itself: IPOPT refusing an option, a model that does not build
+            # CasADi's last line names the cause, after the source location that raised it
+            reason = re.sub(r"^.*?\.[ch]pp:\d+: ", "", task_failure(exc).splitlines()[-1])
+            raise TaskFailedError(f"{config.name}: building its NLP on a worker failed: {reason}") from exc
         report = ContinuationReport(build_time_s=build_s, n_variables=n_variables, n_constraints=n_constraints)
         _print_header(log, config.name, n_variables, n_constraints, build_s)
         table = ProgressTable(log)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridopt.errors import HybridoptError
+from hybridopt.speeds import speeds_problem
 
 Point = tuple[int, ...]  # a grid point's index along every axis
 
@@ -58,6 +59,8 @@ def parse_axis(text: str) -> Axis:
         if len(numbers) != 3:
             raise GridError(f"--grid {text!r}: expected KEY=START:STOP:STEP or KEY=V1,V2,...")
         start, stop, step = numbers
+        if not all(math.isfinite(v) for v in numbers):
+            raise GridError(f"--grid {text!r}: START, STOP and STEP must be finite")
         if step <= 0 or stop < start:
             raise GridError(f"--grid {text!r}: STEP must be positive and STOP at least START")
         count = math.floor((stop - start) / step + 1e-9) + 1
@@ -78,8 +81,15 @@ def check_axes(axes: list[Axis]) -> None:
     repeated = sorted({k for k in keys if keys.count(k) > 1})
     if repeated:
         raise GridError(f"--grid: {', '.join(repeated)} given twice")
+    listed = [k for k in keys if k == "speeds" or k.startswith("speeds.")]
+    if listed:  # the problem file's speeds list is what the speed axis replaces: sweeping it would change nothing
+        raise GridError(f"--grid {listed[0]}: the sweep's speeds are its speed axis (--grid speed=...), not the list")
     if SPEED not in keys:
         raise GridError("--grid: a sweep needs a speed axis (e.g. --grid speed=0.15:1.05:0.1)")
+    speeds = next(a for a in axes if a.key == SPEED).values
+    wrong = speeds_problem(list(speeds))  # as --speeds: no negative or zero speed, none that name one gait twice
+    if wrong is not None:
+        raise GridError(f"--grid speed: {wrong}")
 
 
 def parse_seed(text: str, axes: list[Axis]) -> Point:

@@ -28,7 +28,7 @@ from hybridopt.solve.grid import SPEED, Axis, Point, check_axes
 from hybridopt.solve.sweep_folder import SUMMARY, SweepError, check_output, library_file, load_sweep, write_sweep
 from hybridopt.solve.sweep_problems import Variant, variant_problem
 from hybridopt.solve.sweep_results import PointResult, SweepResult
-from hybridopt.solve.sweep_run import _seed_task, run_sweep  # noqa: F401  (_seed_task: one seed's task, on its own)
+from hybridopt.solve.sweep_run import _seed_task, run_sweep, variant_configs  # noqa: F401  (_seed_task: one seed's task, on its own)
 
 __all__ = [
     "SUMMARY",
@@ -68,8 +68,9 @@ def solve_sweep(
     check_axes(axes)
     shape = tuple(len(a.values) for a in axes)
     seeds = list(seeds) if seeds else spread_seeds(shape, chains, along=[a.key for a in axes].index(SPEED))
+    configs = variant_configs(problem, axes)  # a missing file or a bad key: said before a cluster is started or reached
     with engine(scheduler, n_workers) as client:
-        result = run_sweep(client, problem, axes, seeds, log)
+        result = run_sweep(client, problem, axes, seeds, log, configs)
     write_sweep(result, out, allow_partial)
     log = sys.stdout if log == "stdout" else log
     if log:

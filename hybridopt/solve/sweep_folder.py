@@ -40,7 +40,10 @@ def library_file(config: ProblemConfig, axes: list[Axis], variant: Variant) -> s
 
 
 def check_output(out: Path) -> None:
-    """Before any solve: ``out`` must be absent, or a folder an earlier sweep wrote (which is then replaced)."""
+    """Before any solve: ``out`` must be absent, or a folder an earlier sweep wrote (which is then replaced), and
+    not the working directory or one above it (the folder is replaced by a rename, which they cannot take)."""
+    if Path.cwd().resolve().is_relative_to(out.resolve()):
+        raise SweepError(f"{out}: the working directory or a folder above it; name a folder of its own with -o")
     if out.exists() and not (out.is_dir() and (out / SUMMARY).is_file()):
         raise SweepError(f"{out}: exists and is not a sweep folder (no {SUMMARY}); choose another -o")
     if not out.parent.is_dir():

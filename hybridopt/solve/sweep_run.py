@@ -49,17 +49,35 @@ def _warm_task(spec: ProblemSpec, index: int, speed: float, parent: GaitStep | N
 
 
 # ---------------------------------------------------------------------------------------------- the sweep
+def variant_configs(problem: str | Path, axes: list[Axis]) -> dict[Variant, ProblemConfig]:
+    """Every variant's problem (one per value of the axes other than speed), parsed and checked against its robot:
+    what a sweep must know to be sound before it submits anything, or starts a cluster."""
+    path = Path(problem).resolve()
+    others = [a for a in axes if a.key != SPEED]
+    configs: dict[Variant, ProblemConfig] = {}
+    robots: dict[Path, Any] = {}
+    for variant in _variants(others):
+        config = variant_problem(path, axes, variant)
+        if config.robot_file not in robots:
+            robots[config.robot_file] = load_robot(config.robot_file)
+        check_against_robot(config, robots[config.robot_file])
+        configs[variant] = config
+    return configs
+
+
 def run_sweep(
     client: Client | None,
     problem: str | Path,
     axes: list[Axis],
     seeds: list[Point],
     log: TextIO | str | None = "stdout",
+    configs: dict[Variant, ProblemConfig] | None = None,
 ) -> SweepResult:
     """Solve every point of the grid on the cluster of ``client`` (None: in this process, one task after the
     other, the reference a cluster's result must equal bit for bit); a failure marks its gait (and the gaits that
     warm-start from it) failed and the rest go on. Every variant's problem is parsed and checked against its robot
-    before anything is submitted. Leaving the call any other way (an interrupt) cancels every task."""
+    before anything is submitted (``configs``: as :func:`variant_configs` gave them already). Leaving the call any
+    other way (an interrupt) cancels every task."""
     from distributed import as_completed
 
     log = sys.stdout if log == "stdout" else log
@@ -71,15 +89,7 @@ def run_sweep(
     path = Path(problem).resolve()
     shape = tuple(len(a.values) for a in axes)
     tasks = grid_graph(shape, seeds)
-    others = [a for a in axes if a.key != SPEED]
-    configs: dict[Variant, ProblemConfig] = {}
-    robots: dict[Path, Any] = {}
-    for variant in _variants(others):
-        config = variant_problem(path, axes, variant)
-        if config.robot_file not in robots:
-            robots[config.robot_file] = load_robot(config.robot_file)
-        check_against_robot(config, robots[config.robot_file])
-        configs[variant] = config
+    configs = configs if configs is not None else variant_configs(path, axes)
     result = SweepResult(path, axes, list(seeds), configs, {}, critical_path(tasks))
     for task in tasks:
         result.points[task.point] = PointResult(

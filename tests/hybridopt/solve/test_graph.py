@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import subprocess
 import sys
 import time
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import hybridopt.solve.cluster as cluster_module
 from hybridopt.cli import main
 from hybridopt.gaitlib import GaitLibrary
 from hybridopt.problem import ColdStart, Continuation, ProblemConfig
@@ -195,7 +197,8 @@ def test_a_workers_tasks_allocate_from_the_main_heap(client):
 
 def test_a_local_worker_keeps_its_errors_but_not_a_closing_schedulers(client):
     """A stopped solve closes its cluster's scheduler, and a worker's heartbeat may reach it before the close
-    message does: a local worker drops that report (it printed a traceback under a clean stop), and only that."""
+    message does: a local worker drops that report (it printed a traceback under a clean stop), and the report of a
+    task that raised (the solve names it in a line), and keeps its other errors."""
 
     def kept(message: str) -> bool:  # defined here: sent to the workers by value
         import logging
@@ -205,7 +208,8 @@ def test_a_local_worker_keeps_its_errors_but_not_a_closing_schedulers(client):
 
     for message, expected in [
         ("Failed to communicate with scheduler during heartbeat.", False),
-        ("Compute Failed", True),
+        ("Compute Failed", False),
+        ("Unexpected worker error", True),
     ]:
         answers = client.run(kept, message)
         assert len(answers) == 2 and all(keep is expected for keep in answers.values()), (message, answers)
@@ -219,9 +223,53 @@ def test_a_failure_names_its_speed(client):
         solve_on_cluster(client, config, speeds, config.solve.ipopt, log=None)
 
 
-def test_scheduler_address_solves_on_a_separately_started_cluster(tmp_path: Path, capsys):
+@pytest.mark.parametrize(
+    ("address", "message"),
+    [
+        ("tcp://127.0.0.1:1", "no scheduler reachable there"),
+        ("tcp://127.0.0.1:99999", "port 99999 is not a TCP port"),
+    ],
+)
+def test_a_scheduler_that_cannot_be_there_is_said_at_once(tmp_path: Path, address: str, message: str, capsys):
+    began = time.monotonic()
+    assert main(["solve", str(WALK), "-o", str(tmp_path / "x.h5"), "--speeds", "0.45", "--scheduler", address]) == 2
+    assert f"--scheduler {address}: {message}" in capsys.readouterr().err
+    assert time.monotonic() - began < cluster_module.CONNECT_TIMEOUT_S
+
+
+def test_a_ctrl_c_while_a_cluster_starts_is_raised_once_it_has_started():
+    """Raised mid-start, it left a half-built cluster that nothing closed (Dask's exit hook failed on it)."""
+    import os
+    import signal
+
+    reached_the_end = False
+    with pytest.raises(KeyboardInterrupt), cluster_module._sigint_held():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # a signal is handled between bytecodes: it would have been raised here
+        reached_the_end = True
+    assert reached_the_end
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_problem_that_does_not_build_is_one_named_line(tmp_path: Path, capfd):
+    """An IPOPT option that does not exist fails every worker's build: the error names it, once, without the
+    worker's own report of the failed task."""
+    text = WALK.read_text().replace("ipopt: {mu_init: 1.0e-4}", "ipopt: {mu_init: 1.0e-4, max_iterr: 3}")
+    assert "max_iterr" in text
+    problem = WALK.with_name(f"test_unbuildable_{os.getpid()}.yaml")
+    problem.write_text(text)
+    try:
+        assert main(["solve", str(problem), "-o", str(tmp_path / "x.h5"), "--speeds", "0.45", "0.55"]) == 2
+    finally:
+        problem.unlink()
+    err = capfd.readouterr().err
+    assert "building its NLP on a worker failed: No such IPOPT option: max_iterr" in err, err
+    assert "Compute Failed" not in err and "Traceback" not in err
+
+
+def test_scheduler_address_solves_on_a_separately_started_cluster(tmp_path: Path, capsys, monkeypatch):
     """`dask scheduler` and `dask worker` started on loopback (as docs/solving.md shows), then `solve --scheduler` and
-    `sweep --scheduler`."""
+    `sweep --scheduler`; before the worker is there, a solve says the cluster has none instead of waiting."""
     scheduler_file = tmp_path / "scheduler.json"
     dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
     scheduler = subprocess.Popen(
@@ -236,6 +284,10 @@ def test_scheduler_address_solves_on_a_separately_started_cluster(tmp_path: Path
             time.sleep(0.1)
         address = json.loads(scheduler_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
+        monkeypatch.setattr(cluster_module, "WORKER_WAIT_S", 1.0)
+        lonely = main(["solve", str(WALK), "-o", str(tmp_path / "x.h5"), "--speeds", "0.45", "--scheduler", address])
+        assert lonely == 2 and f"--scheduler {address}: the cluster has no worker after 1 s" in capsys.readouterr().err
+        monkeypatch.undo()
         worker = subprocess.Popen(
             [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-dashboard"],
             stdout=subprocess.DEVNULL,

@@ -23,6 +23,7 @@ from hybridopt.solve.graph import solve_library
 from hybridopt.solve.grid import (
     Axis,
     GridError,
+    check_axes,
     critical_path,
     grid_graph,
     parse_axis,
@@ -96,11 +97,39 @@ def test_seeds_spread_along_the_first_axis_cut_the_critical_path():
         ("speed=0:1000:0.1", "more than 1000"),
         ("speed=a,b", "not numbers"),
         ("speed=0.3,0.3", "repeated"),
+        ("speed=0:inf:0.1", "must be finite"),
+        ("speed=nan:1:0.1", "must be finite"),
     ],
 )
 def test_a_bad_axis_is_named(text: str, message: str):
     with pytest.raises(GridError, match=message):
         parse_axis(text)
+
+
+@pytest.mark.parametrize(
+    ("grid", "message"),
+    [
+        (["speed=0.3,0.3001"], "speed 0.3001 and 0.3 are the same gait (v0_300)"),
+        (["speed=0,0.3"], "speed 0 is not a gait"),
+        (["speed=-0.3,0.3"], "finite and positive"),
+        (["speed=0.3,0.4", "speeds.0=0.5,0.6"], "the sweep's speeds are its speed axis"),
+    ],
+)
+def test_a_speed_axis_is_checked_as_speeds_are(grid: list[str], message: str):
+    with pytest.raises(GridError, match=re.escape(message)):
+        check_axes([parse_axis(text) for text in grid])
+
+
+def test_a_sweep_names_its_bad_problem_and_output_before_any_cluster(tmp_path: Path, monkeypatch, capsys):
+    """A missing problem file is said at once, not after trying to reach the --scheduler given; the working
+    directory as the output is refused before any solve (a rename cannot replace it)."""
+    began = time.monotonic()
+    argv = ["sweep", str(WALK.with_name("nope.yaml")), "--grid", "speed=0.3,0.4", "-o", str(tmp_path / "o")]
+    assert main([*argv, "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "nope.yaml" in capsys.readouterr().err and time.monotonic() - began < 10
+    monkeypatch.chdir(tmp_path)
+    assert main(["sweep", str(WALK), "--grid", "speed=0.3,0.4", "-o", "."]) == 2
+    assert "the working directory or a folder above it" in capsys.readouterr().err
 
 
 def test_axes_and_seeds_parse_to_values_and_points():
