@@ -132,4 +132,12 @@ def format_results(results: list[SpeedResult], title: str) -> str:
             f"{r.speed:6.2f} {r.survival:5.2f} {r.survival_time_s:6.2f} {r.vx_mean:6.2f} {r.vx_error:6.3f} "
             f"{r.flight_fraction:6.3f} {r.output_rms:6.3f} {r.mean_V:8.2f} {r.lateral_drift:6.3f} {r.yaw_error:6.3f}"
         )
+    lines.append(RESULTS_LEGEND)
     return "\n".join(lines)
+
+
+# what the columns of format_results mean (play.py --eval's per-episode table measures its own way)
+RESULTS_LEGEND = (
+    "|Δv_x|: mean over steps of |v_x - v_cmd|; flight: share of steps with no contact force on either foot; "
+    "y_rms: output tracking RMS"
+)

@@ -27,6 +27,11 @@ from rl_consumer.env import G1RunEnv
 
 GRAVITY = 9.81
 FLIGHT_CLEARANCE = 0.01  # m: both feet at least this high for a sample to count as flight
+# what the columns of format_episodes mean (play.py's quick table, evaluate.format_results, measures its own way)
+EPISODE_LEGEND = (
+    "|Δv_x|: |episode-mean v_x - v_cmd| (a bias); flight: share of samples with both feet >= "
+    f"{FLIGHT_CLEARANCE * 100:g} cm up; ballist: RMS |a_com - g| in flight [m/s²]; mean V: the CLF"
+)
 
 
 @dataclass
@@ -172,4 +177,5 @@ def format_episodes(metrics: list[EpisodeMetrics], seconds: float) -> str:
         flight = np.mean([m.flight_share for m in rows])
         lines.append(f"v_cmd {v:.2f}: {full}/{len(rows)} episodes last {seconds:g} s, mean |Δv_x| {error:.3f} m/s, "
                      f"flight {flight:.3f}")  # fmt: skip
+    lines.append(EPISODE_LEGEND)
     return "\n".join(lines)

@@ -97,6 +97,8 @@ def parse_seed(text: str, axes: list[Axis]) -> Point:
     wanted: dict[str, float] = {}
     for item in text.split(","):
         key, sep, value = item.partition("=")
+        if key.strip() in wanted:
+            raise GridError(f"--seed {text!r}: {key.strip()} is given twice")
         try:
             wanted[key.strip()] = float(value)
         except ValueError:

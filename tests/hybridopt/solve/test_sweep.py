@@ -120,6 +120,12 @@ def test_a_speed_axis_is_checked_as_speeds_are(grid: list[str], message: str):
         check_axes([parse_axis(text) for text in grid])
 
 
+def test_a_seed_names_each_axis_once():
+    axes = [parse_axis("speed=0.3,0.4")]
+    with pytest.raises(GridError, match="speed is given twice"):
+        parse_seed("speed=0.3,speed=0.4", axes)
+
+
 def test_a_sweep_names_its_bad_problem_and_output_before_any_cluster(tmp_path: Path, monkeypatch, capsys):
     """A missing problem file is said at once, not after trying to reach the --scheduler given; the working
     directory as the output is refused before any solve (a rename cannot replace it)."""
