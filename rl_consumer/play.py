@@ -25,6 +25,7 @@ import copy
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
@@ -34,7 +35,7 @@ from rl_consumer.checkpoint import CheckpointError, apply_checkpoint, load_check
 from rl_consumer.config import TrainConfig, load_run_config
 from rl_consumer.env import G1RunEnv
 from rl_consumer.evaluate import SpeedResult, eval_config, evaluate, format_results
-from rl_consumer.export import export_onnx, onnx_torch_difference
+from rl_consumer.export import export_onnx, library_sha256, onnx_torch_difference
 from rl_consumer.rollout import EpisodeMetrics, episode_metrics, format_episodes, record
 from rl_consumer.train import latest_checkpoint
 
@@ -149,7 +150,21 @@ def evaluate_episodes(
     check_speeds(check_library(cfg.env.library), speeds)
     env = G1RunEnv(eval_env_config(cfg, speeds, episodes, seconds, randomize, push))
     try:
+        # each episode's masses as it starts (an env that ends is reset, and randomized anew, after its episode)
+        get_model = getattr(env.backend, "get_model", None)
+        models = [get_model(e) for e in range(env.num_envs)] if get_model else []
         rollout = record(env, load_policy(env, cfg, state), seconds)
+        if models:
+            rollout.body_mass = np.stack([m.body_mass for m in models])
+            rollout.body_ipos = np.stack([m.body_ipos for m in models])
+        rollout.provenance = {
+            "checkpoint": str(checkpoint),
+            "library": str(cfg.env.library),
+            "library_sha256": library_sha256(cfg.env.library),
+            "physics": "randomized" if randomize else "nominal",
+            "push_mps": f"{push:g}",
+            "seed": str(cfg.env.seed),
+        }
         if record_to:
             rollout.save(record_to)
         return checkpoint, episode_metrics(rollout, env.task.model, env.task.foot_bodies)

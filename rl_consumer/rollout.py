@@ -11,12 +11,18 @@ The file (``save``) is a numpy ``.npz``: ``dt`` (the physics step), ``joint_name
 ``qpos`` [episodes, samples, 36] (world position, quaternion w x y z, joints), ``qvel`` [episodes, samples, 35]
 (world linear velocity, local angular velocity, joints), ``command`` [episodes, samples, 3] (v_x, v_y, ω_z) and
 ``alive`` [episodes, samples] bool, False from the sample where the episode ended. Sample 0 is the initial state.
+Beside them: ``mean_V`` [episodes] (the printed mean CLF value), ``body_mass`` [episodes, bodies] and
+``body_ipos`` [episodes, bodies, 3] (each episode's own, randomized, masses and mass positions: the COM they give is
+the one judged ballistic; empty when not recorded), and ``provenance``, a JSON string: the checkpoint, the library
+and its sha256, the physics (nominal or randomized), the pushes and the seed.
 """
 
 from __future__ import annotations
 
+import copy
+import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
@@ -42,15 +48,26 @@ class Rollout:
     qvel: np.ndarray
     command: np.ndarray
     alive: np.ndarray
-    mean_V: np.ndarray  # [episodes] mean CLF value over the policy steps alive (not saved: the env's measure)
+    mean_V: np.ndarray  # [episodes] mean CLF value over the policy steps alive (the env's measure, as printed)
+    # [episodes, bodies] and [episodes, bodies, 3]: each episode's body masses and their COMs in the body frames
+    # (randomized physics changes the torso's), with the robot's MJCF the model the episode's COM is of
+    body_mass: np.ndarray | None = None
+    body_ipos: np.ndarray | None = None
+    # what the rollout is of (checkpoint, library and its sha256, physics, pushes, seed): strings, to cite
+    provenance: dict[str, str] = field(default_factory=dict)
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         if path.suffix != ".npz":
             raise ValueError(f"{path}: a rollout is written as .npz")
         path.parent.mkdir(parents=True, exist_ok=True)
+        n = self.qpos.shape[0]
+        masses = self.body_mass if self.body_mass is not None else np.zeros((n, 0))
+        ipos = self.body_ipos if self.body_ipos is not None else np.zeros((n, 0, 3))
         np.savez_compressed(path, dt=np.float64(self.dt), joint_names=np.array(self.joint_names, dtype=str),
-                            qpos=self.qpos, qvel=self.qvel, command=self.command, alive=self.alive)  # fmt: skip
+                            qpos=self.qpos, qvel=self.qvel, command=self.command, alive=self.alive,
+                            mean_V=self.mean_V, body_mass=masses, body_ipos=ipos,
+                            provenance=np.array(json.dumps(self.provenance, sort_keys=True)))  # fmt: skip
         return path
 
 
@@ -58,8 +75,12 @@ def load(path: str | Path) -> Rollout:
     """A saved rollout (``allow_pickle=False``: the file holds arrays, never objects)."""
     with np.load(path, allow_pickle=False) as f:
         alive = f["alive"]
+        mean_V = f["mean_V"] if "mean_V" in f.files else np.full(alive.shape[0], np.nan)
+        masses = f["body_mass"] if "body_mass" in f.files and f["body_mass"].size else None
+        ipos = f["body_ipos"] if "body_ipos" in f.files and f["body_ipos"].size else None
+        provenance = json.loads(str(f["provenance"])) if "provenance" in f.files else {}
         return Rollout(float(f["dt"]), [str(n) for n in f["joint_names"]], f["qpos"], f["qvel"], f["command"],
-                       alive, np.full(alive.shape[0], np.nan))  # fmt: skip
+                       alive, mean_V, masses, ipos, provenance)  # fmt: skip
 
 
 def record(env: G1RunEnv, policy: Callable, seconds: float) -> Rollout:
@@ -122,11 +143,17 @@ class EpisodeMetrics:
 
 
 def episode_metrics(rollout: Rollout, model: mujoco.MjModel, foot_bodies: tuple[int, int]) -> list[EpisodeMetrics]:
-    """What the rollout shows, episode by episode, from its arrays and the model alone (see the module text)."""
+    """What the rollout shows, episode by episode, from its arrays and the model alone (see the module text); the
+    COM from each episode's own body masses and their positions where the rollout holds them (randomized physics)."""
+    model = copy.copy(model)  # its masses are set per episode below
+    nominal_mass, nominal_ipos = model.body_mass.copy(), model.body_ipos.copy()
     data = mujoco.MjData(model)
     feet = [np.flatnonzero(model.geom_bodyid == b) for b in foot_bodies]
     out = []
     for e in range(rollout.qpos.shape[0]):
+        model.body_mass[:] = rollout.body_mass[e] if rollout.body_mass is not None else nominal_mass
+        model.body_ipos[:] = rollout.body_ipos[e] if rollout.body_ipos is not None else nominal_ipos
+        mujoco.mj_setConst(model, data)  # the subtree masses the COM divides by follow the body masses
         alive = rollout.alive[e]
         last = int(np.flatnonzero(alive)[-1]) if alive.any() else 0
         heights = np.zeros((last + 1, 2))

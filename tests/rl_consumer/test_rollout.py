@@ -3,6 +3,8 @@ simulation, an ended episode is marked from its last sample on, and the metrics 
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -45,7 +47,8 @@ def test_the_recording_holds_the_documented_arrays_and_changes_nothing(library, 
         plain.close()
     path = rollout.save(tmp_path / "out.npz")
     with np.load(path, allow_pickle=False) as f:
-        assert set(f.files) == {"dt", "joint_names", "qpos", "qvel", "command", "alive"}
+        assert set(f.files) == {"dt", "joint_names", "qpos", "qvel", "command", "alive", "mean_V", "body_mass",
+                                "body_ipos", "provenance"}
         assert f["dt"].shape == () and float(f["dt"]) == 0.005 and f["dt"].dtype == np.float64
         assert f["joint_names"].shape == (29,) and f["joint_names"].dtype.kind == "U"
         assert f["qpos"].shape == (N, 41, 36) and f["qvel"].shape == (N, 41, 35) and f["qpos"].dtype == np.float64
@@ -54,7 +57,9 @@ def test_the_recording_holds_the_documented_arrays_and_changes_nothing(library, 
         np.testing.assert_allclose(f["command"][:, 0, 0], [1.5, 2.0])
         q = f["qpos"][:, :, 3:7]
         np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-9)  # w x y z quaternions
-    assert load(path).qpos.shape == rollout.qpos.shape
+    loaded = load(path)
+    assert loaded.qpos.shape == rollout.qpos.shape
+    np.testing.assert_array_equal(loaded.mean_V, rollout.mean_V)  # the printed mean V, recomputable from the file
 
 
 def test_an_ended_episode_is_not_alive_from_its_last_sample_on(library):
@@ -90,3 +95,41 @@ def test_metrics_read_survival_speed_and_flight_from_the_recording(library):
     assert m.flight_share == pytest.approx(1.0)
     assert m.ballistic_error < 1e-6  # the COM of a rigid pose on a parabola falls with g
     assert m.yaw_drift == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_ballistic_check_uses_each_episodes_own_masses(library):
+    """Randomized physics changes link masses, and with them the COM: a rollout that holds each episode's masses
+    is judged on them. A pose falling freely is ballistic for its own masses; read with others its COM moves with
+    the joints, and no longer falls with g."""
+    env = _env(library)
+    try:
+        model, feet = env.task.model, env.task.foot_bodies
+        qpos0 = env.backend.raw().qpos.numpy()[0].copy()
+    finally:
+        env.close()
+    samples, dt = 101, 0.005
+    t = np.arange(samples) * dt
+    qpos = np.tile(qpos0, (1, samples, 1))
+    qpos[0, :, 2] += 1.0 - 0.5 * 9.81 * t**2
+    qpos[0, :, 7:] += 0.5 * np.sin(8 * t)[:, None]  # the joints swing: the COM moves unless the masses balance it
+    heavier = model.body_mass.copy()
+    heavier[1] *= 1.2  # the pelvis of a randomized robot
+    import mujoco
+
+    sub = copy.copy(model)
+    sub.body_mass[:] = heavier
+    sub_data = mujoco.MjData(sub)
+    mujoco.mj_setConst(sub, sub_data)
+    com = np.zeros((samples, 3))
+    for s in range(samples):  # move the base so that the COM of the *heavier* robot falls freely
+        sub_data.qpos[:] = qpos[0, s]
+        mujoco.mj_kinematics(sub, sub_data)
+        mujoco.mj_comPos(sub, sub_data)
+        com[s] = sub_data.subtree_com[0]
+    target = com[0] + np.outer(t, [0.0, 0.0, 0.0]) + np.outer(-0.5 * 9.81 * t**2, [0.0, 0.0, 1.0])
+    qpos[0, :, :3] += target - com
+    args = (dt, [f"j{i}" for i in range(29)], qpos, np.zeros((1, samples, 35)), np.zeros((1, samples, 3)),
+            np.ones((1, samples), bool), np.array([1.0]))  # fmt: skip
+    (own,) = episode_metrics(Rollout(*args, body_mass=heavier[None], body_ipos=model.body_ipos[None]), model, feet)
+    (nominal,) = episode_metrics(Rollout(*args), model, feet)
+    assert own.ballistic_error < 1e-6 < nominal.ballistic_error
