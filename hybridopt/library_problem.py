@@ -34,4 +34,6 @@ def problem_of(library: GaitLibrary, robot_file: Path) -> ProblemConfig:
     try:
         return load_problem(resolved_as, text=library.header.problem_yaml)
     except ConfigError as exc:
+        if exc.file != str(resolved_as):  # another file it names (its standing problem): that file's error
+            raise
         raise ConfigError(f"{library.path or 'library'} (its stored problem_yaml)", exc.key, exc.problem) from None

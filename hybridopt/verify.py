@@ -37,13 +37,13 @@ __all__ = [
 ]
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-ROBOT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
+ROBOT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")  # a directory name: no separator, not '.' or '..'
 
 
 def find_robot_file(robot_name: str) -> Path:
     """``robots/<robot_name>/robot.yaml`` under the working directory or the repository; the name comes from a
     library's header, so it must be a plain directory name, not a path."""
-    if not ROBOT_NAME.fullmatch(robot_name):
+    if not ROBOT_NAME.fullmatch(robot_name) or ".." in robot_name:
         raise ValueError(f"robot name {robot_name!r} (from the library's header): expected a plain name; pass --robot")
     for root in (Path.cwd(), REPO_ROOT):
         candidate = root / "robots" / robot_name / "robot.yaml"

@@ -58,6 +58,9 @@ def ship(run_dir: str | Path, out_dir: str | Path, note: str = "", replace: bool
         raise ShipError(f"{run_dir}: no tensorboard log to draw the learning curves and time the training from")
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.shipping-", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    staging.chmod(0o777 & ~umask)  # a folder as any other, not mkdtemp's private one
     try:
         _write_policy(staging, checkpoint, cfg, state, data, note)
         _swap_in(staging, out)

@@ -31,7 +31,7 @@ from rl_consumer.policy_init import zero_output_layer
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = build_parser()
     args = p.parse_args(argv)
-    args.defaults = vars(p.parse_args([]))
+    args.given = given_flags(argv)
     if is_url(args.library):  # a served library: its file, cached by sha256, is what the env reads
         try:
             args.library = str(LibraryClient(args.library).fetch())
@@ -39,6 +39,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             fail("train.py", str(e))
     check_train_arguments(args)
     return args
+
+
+def given_flags(argv: list[str] | None) -> set[str]:
+    """The options given on the command line (as their ``dest``), whatever their value: one given equal to its
+    default is given all the same."""
+    p = build_parser()
+    for action in p._actions:
+        action.default = argparse.SUPPRESS
+    return set(vars(p.parse_args(argv)))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -205,12 +214,19 @@ def resume_config(path: str | Path, args: argparse.Namespace) -> tuple[TrainConf
     """The config of the run that ``path`` (a run directory or one of its checkpoints) belongs to, set to train
     ``args.iterations`` more, and the checkpoint to continue from. A run is resumed as it was configured (recipe,
     env and PPO settings from its config.json), except for the physics threads (a property of the machine it now
-    runs on) and the learning settings in RESUME_OVERRIDES or ``--no-randomization`` given on the command line, which
-    are printed."""
+    runs on, and so are ``--device``, ``--backend`` and ``--no-compile`` when given) and the learning settings in
+    RESUME_OVERRIDES or ``--no-randomization`` given on the command line, which are printed."""
     checkpoint = latest_checkpoint(path)
     cfg = load_run_config(checkpoint.parent)
     cfg.iterations = args.iterations
     cfg.env.sim.num_threads = args.threads
+    given = getattr(args, "given", set())
+    if "device" in given:  # the machine it now runs on, as the threads are
+        cfg.env.device = rank_device(args.device)
+    if "backend" in given:
+        cfg.env.sim.backend = args.backend
+    if "no_compile" in given:
+        cfg.env.sim.compile = False
     changed = {name: getattr(args, name) for name in RESUME_OVERRIDES if getattr(args, name, None) is not None}
     if changed:  # the policy's initial std and the action scale are the trained policy's: not changed here
         given = {**dict.fromkeys(RESUME_OVERRIDES), **changed}
@@ -223,18 +239,26 @@ def resume_config(path: str | Path, args: argparse.Namespace) -> tuple[TrainConf
 
 
 # what a resumed run keeps from its config.json: given on the command line with --resume, they are refused rather
-# than silently not applied
+# than silently not applied (the library: unless it is the run's own)
 KEPT_ON_RESUME = (
-    "library", "recipe", "num_envs", "steps_per_env", "seed", "run_name", "save_interval", "device", "backend",
-    "no_clf_decay", "no_compile", "interpolate", "hidden_dims", "init_std", "action_scale",
+    "library", "recipe", "num_envs", "steps_per_env", "seed", "run_name", "save_interval", "no_clf_decay",
+    "interpolate", "hidden_dims", "init_std", "action_scale",
 )  # fmt: skip
+
+
+def refused_on_resume(cfg: TrainConfig, args: argparse.Namespace) -> list[str]:
+    """The flags of :data:`KEPT_ON_RESUME` given with ``--resume``, as they were typed."""
+    refused = [k for k in KEPT_ON_RESUME if k in args.given]
+    if "library" in refused and Path(args.library).resolve() == Path(cfg.env.library).resolve():
+        refused.remove("library")
+    return ["--" + k.replace("_", "-") for k in refused]
 
 
 def resume_log_dir(checkpoint: Path, cfg: TrainConfig, args: argparse.Namespace) -> Path:
     """Where a resumed run writes: its own run directory, unless ``--log-dir`` is given or the checkpoint is a
     shipped policy folder's (ship.py's ``training.md`` beside it), whose files are not a run's to add to: then a
     new run directory under the log directory."""
-    if args.log_dir != args.defaults["log_dir"] or (checkpoint.parent / "training.md").exists():
+    if "log_dir" in args.given or (checkpoint.parent / "training.md").exists():
         cfg.log_dir = args.log_dir
         return run_dir(cfg)
     return checkpoint.parent
@@ -242,21 +266,26 @@ def resume_log_dir(checkpoint: Path, cfg: TrainConfig, args: argparse.Namespace)
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
-    log_dir = Path(args.log_dir)
-    if log_dir.exists() and not log_dir.is_dir():
-        fail("train.py", f"--log-dir {log_dir}: exists and is not a directory")
+    logs = Path(args.log_dir)
+    if logs.exists() and not logs.is_dir():
+        fail("train.py", f"--log-dir {logs}: exists and is not a directory")
+    log_dir, resume = None, None
     try:
         if args.resume:
-            fixed = [k for k in KEPT_ON_RESUME if getattr(args, k) != args.defaults[k]]
-            if fixed:
-                flags = ", ".join("--" + k.replace("_", "-") for k in fixed)
-                fail("train.py", f"{flags}: a resumed run keeps its own (config.json); start a new run to change it")
             cfg, checkpoint = resume_config(args.resume, args)
+            refused = refused_on_resume(cfg, args)
+            if refused:
+                flags = ", ".join(refused)
+                fail("train.py", f"{flags}: a resumed run keeps its own (config.json); start a new run to change it")
             check_library(cfg.env.library)
-            train(cfg, resume=str(checkpoint), log_dir=resume_log_dir(checkpoint, cfg, args))
-            return
-        train(make_config(args), resume=None)
+            log_dir, resume = resume_log_dir(checkpoint, cfg, args), str(checkpoint)
+        else:
+            cfg = make_config(args)
     except (CheckpointError, FileNotFoundError, GaitLibraryError, ValueError) as e:
+        fail("train.py", str(e))
+    try:
+        train(cfg, resume=resume, log_dir=log_dir)
+    except (CheckpointError, GaitLibraryError) as e:  # what train reads before it trains: a training bug stays one
         fail("train.py", str(e))
     except KeyboardInterrupt:
         fail("train.py", "interrupted (SIGINT); stopped, the last checkpoint written is kept", code=130)

@@ -63,6 +63,7 @@ ALLOWED_FAILURES = 1
 WORK_STEALING = False
 # how long an address given by --scheduler may take to answer, and its cluster to have a worker
 CONNECT_TIMEOUT_S = 10.0
+CLIENT_TIMEOUT_S = 30.0  # Dask's handshake after it, through whatever stands between (TLS, a proxy)
 WORKER_WAIT_S = 60.0
 # what Dask logs: its own warnings while a stopped solve closes its cluster say nothing the user needs
 DASK_LOG_LEVEL = logging.ERROR
@@ -221,7 +222,7 @@ def _connect(scheduler: str) -> Client:
         except OSError as exc:
             raise SchedulerError(f"--scheduler {scheduler}: no scheduler reachable there ({exc})") from None
     try:
-        return Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+        return Client(scheduler, timeout=f"{CLIENT_TIMEOUT_S}s")
     except OSError as exc:
         raise SchedulerError(f"--scheduler {scheduler}: {exc}") from None
 
@@ -245,8 +246,8 @@ def _sigint_held() -> Iterator[None]:
     """A Ctrl-C while a local cluster starts is held until it has started (or failed to), then raised: mid-start it
     left a half-built cluster that nothing could close (Dask's exit hook then failed on it, with a traceback). Off
     the main thread (no signals arrive there) nothing changes."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
+    if threading.current_thread() is not threading.main_thread() or not callable(signal.getsignal(signal.SIGINT)):
+        yield  # off the main thread, or SIGINT ignored (a background job) or not ours to replace
         return
     held: list[int] = []
     handler = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))

@@ -54,8 +54,11 @@ def open_context(path: str | Path, robot_file: str | Path | None = None) -> Libr
     library = GaitLibrary.open(path)
     robot_path = Path(robot_file) if robot_file else find_robot_file(library.header.robot)
     robot = load_robot(robot_path)
-    if robot.name != library.header.robot:
-        raise ValueError(f"{path}: a library of robot {library.header.robot!r}, not of {robot.name!r} ({robot_path})")
+    if list(robot.joint_names) != list(library.header.joint_names):  # a variant of the robot may be renamed
+        raise ValueError(
+            f"{path}: a library of robot {library.header.robot!r}, whose joints {robot.name!r} ({robot_path}) "
+            "does not have"
+        )
     if robot.model_sha256 != library.header.robot_model_sha256:
         warnings.warn(f"{path}: solved for another version of robot {robot.name!r} ({robot_path})", stacklevel=2)
     return LibraryContext(library, robot, problem_of(library, robot_path), Path(path))

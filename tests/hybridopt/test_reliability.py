@@ -292,7 +292,7 @@ def _narrow_q(f) -> None:
         (lambda d: ["plot", str(WALK_LIBRARY), "--speed", "nan", "-o", str(d / "x.png")], "speed nan m/s is outside"),
         (
             lambda d: ["export", str(G1_LIBRARY), "-o", str(d / "x"), "--robot", str(WALK.parent / "robot.yaml")],
-            "a library of robot 'g1', not of 'rabbit'",
+            "a library of robot 'g1', whose joints 'rabbit'",
         ),
         (lambda d: ["export", str(WALK_LIBRARY), "-o", str(_touched(d / "notes.txt"))], "File exists"),
     ],

@@ -220,17 +220,29 @@ def test_a_checkpoint_is_written_whole_or_not_at_all(tmp_path: Path, monkeypatch
 
 
 @pytest.mark.parametrize(
-    ("extra", "message"),
+    ("extra", "flags"),
     [
-        (["--num-envs", "2"], "--num-envs: a resumed run keeps its own (config.json)"),
-        (["--seed", "7", "--recipe", "residual"], "--recipe, --seed: a resumed run keeps its own"),
+        (["--num-envs", "2"], "--num-envs"),
+        (["--seed", "0", "--recipe", "paper"], "--recipe, --seed"),  # given, even at their defaults
+        (["--library", "library/g1_run.h5"], "--library"),  # not the run's library
     ],
 )
-def test_resume_refuses_the_flags_it_would_not_apply(tmp_path, library, extra, message, no_env, capsys):
+def test_resume_refuses_the_flags_it_would_not_apply(tmp_path, library, extra, flags, no_env, capsys, monkeypatch):
+    monkeypatch.chdir(REPO_ROOT)
     run = _run_dir(tmp_path, library, _checkpoint_like_ours())
     with pytest.raises(SystemExit) as exit_:
-        train_module.main(["--library", str(library), "--resume", str(run), *extra])
-    assert exit_.value.code == 2 and message in capsys.readouterr().err
+        train_module.main(["--resume", str(run), *extra])
+    assert exit_.value.code == 2
+    expected = f"train.py: error: {flags}: a resumed run keeps its own (config.json); start a new run to change it"
+    assert capsys.readouterr().err.strip() == expected
+
+
+def test_resume_takes_the_runs_own_library_and_the_machines_settings(tmp_path, library):
+    run = _run_dir(tmp_path, library, _checkpoint_like_ours())
+    args = train_module.parse_args(["--resume", str(run), "--library", str(library), "--no-compile", "--threads", "2"])
+    cfg, _ = train_module.resume_config(run, args)
+    assert train_module.refused_on_resume(cfg, args) == []
+    assert not cfg.env.sim.compile and cfg.env.sim.num_threads == 2
 
 
 def test_resuming_a_shipped_policy_writes_a_new_run(tmp_path, library):

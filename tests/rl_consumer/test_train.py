@@ -223,6 +223,9 @@ def test_ship_writes_a_policy_folder_whole_and_replaces_one_only_when_asked(run_
     assert done.returncode == 0, done.stderr[-3000:]
     files = {"model_1.pt", "config.json", "policy.onnx", "policy.json", "learning_curves.png", "training.md"}
     assert files <= {p.name for p in out.iterdir()}
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o777 & ~umask  # a folder as any other, not a private temporary one
     (out / "model_0.pt").write_bytes(b"left by an earlier shipping")
     again = _run(["rl_consumer/ship.py", str(run_dir), str(out)])
     assert again.returncode == 2 and "pass --replace" in again.stderr and "Traceback" not in again.stderr

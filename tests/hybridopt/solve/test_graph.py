@@ -204,7 +204,7 @@ def test_a_local_worker_keeps_its_errors_but_not_a_closing_schedulers(client):
         import logging
 
         record = logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, message, None, None)
-        return logging.getLogger("distributed.worker").filter(record)
+        return bool(logging.getLogger("distributed.worker").filter(record))  # 3.12 answers the record itself
 
     for message, expected in [
         ("Failed to communicate with scheduler during heartbeat.", False),
