@@ -20,11 +20,11 @@ import json
 import os
 import platform
 import shutil
-import tempfile
 from pathlib import Path
 
 import torch
 
+from hybridopt.folders import staged_folder
 from hybridopt.gaitlib import GaitLibraryError
 from rl_consumer.arguments import fail
 from rl_consumer.checkpoint import CheckpointError, load_checkpoint
@@ -57,15 +57,8 @@ def ship(run_dir: str | Path, out_dir: str | Path, note: str = "", replace: bool
     if not data:
         raise ShipError(f"{run_dir}: no tensorboard log to draw the learning curves and time the training from")
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.shipping-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    staging.chmod(0o777 & ~umask)  # a folder as any other, not mkdtemp's private one
-    try:
+    with staged_folder(out) as staging:
         _write_policy(staging, checkpoint, cfg, state, data, note)
-        _swap_in(staging, out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return out / checkpoint.name
 
 
@@ -87,22 +80,6 @@ def _write_policy(out: Path, checkpoint: Path, cfg, state: dict, data: dict, not
     hours = training_seconds(run_dir) / 3600
     plot(data, out / "learning_curves.png", f"{run_dir.name}: {iteration + 1} iterations, {steps / 1e6:.1f}M steps")
     (out / "training.md").write_text(_training_md(cfg, checkpoint, iteration, steps, hours, error, note))
-
-
-def _swap_in(staging: Path, out: Path) -> None:
-    """``staging`` becomes ``out``; an old ``out`` is moved aside first and removed only once the new one is in."""
-    old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.replaced-{os.getpid()}")
-        os.replace(out, old)
-    try:
-        os.replace(staging, out)
-    except OSError:
-        if old is not None:
-            os.replace(old, out)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def _training_md(cfg, checkpoint: Path, iteration: int, steps: int, hours: float, onnx_error: float, note: str) -> str:

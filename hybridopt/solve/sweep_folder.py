@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
-import uuid
 from pathlib import Path
 from typing import Any
 
 from hybridopt.errors import HybridoptError
+from hybridopt.folders import staged_folder
 from hybridopt.gaitlib import write_library
 from hybridopt.library_problem import library_header
 from hybridopt.model.robot import load_robot
@@ -60,19 +58,11 @@ def write_sweep(result: SweepResult, out: str | Path, allow_partial: bool = Fals
     check_output(out)
     if result.failed() and not allow_partial:
         raise SweepError(_failure_report(result))
-    staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
-    umask = os.umask(0)
-    os.umask(umask)
-    staging.chmod(0o777 & ~umask)  # a folder as any other, not mkdtemp's private one
-    try:
+    with staged_folder(out) as staging:
         files = _write_libraries(result, staging, verify)
         if result.failed() and not allow_partial:
             raise SweepError(_failure_report(result))
         (staging / SUMMARY).write_text(json.dumps(_summary(result, files), indent=1) + "\n")
-        _publish(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return out
 
 
@@ -155,22 +145,6 @@ def _summary(result: SweepResult, files: dict[Variant, str]) -> dict[str, Any]:
         "wall_time_s": round(result.wall_time_s, 3),
         "points": points,
     }
-
-
-def _publish(staging: Path, out: Path) -> None:
-    """Rename the filled folder into place; an earlier sweep there is moved aside first and removed after."""
-    old = None
-    if out.exists():
-        old = out.parent / f".{out.name}.{uuid.uuid4().hex[:8]}.old"
-        os.rename(out, old)
-    try:
-        os.rename(staging, out)
-    except BaseException:
-        if old is not None:
-            os.rename(old, out)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def load_sweep(folder: str | Path) -> dict[str, Any]:

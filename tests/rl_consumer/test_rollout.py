@@ -71,16 +71,20 @@ def test_an_ended_episode_is_not_alive_from_its_last_sample_on(library):
     assert rollout.alive[:, :4].all() and not rollout.alive[:, 4:].any()
 
 
-def test_metrics_read_survival_speed_and_flight_from_the_recording(library):
+def _standing_still(library: str, samples: int):
+    """The env's model, its feet, and its first pose held for ``samples`` samples, with their times."""
     env = _env(library)
     try:
         model, feet = env.task.model, env.task.foot_bodies
         qpos0 = env.backend.raw().qpos.numpy()[0].copy()
     finally:
         env.close()
+    return model, feet, np.tile(qpos0, (1, samples, 1)), np.arange(samples) * 0.005
+
+
+def test_metrics_read_survival_speed_and_flight_from_the_recording(library):
     samples, dt = 201, 0.005
-    t = np.arange(samples) * dt
-    qpos = np.tile(qpos0, (1, samples, 1))
+    model, feet, qpos, t = _standing_still(library, samples)
     qpos[0, :, 0] = 2.0 * t
     qpos[0, :, 2] += 0.5 - 0.5 * 9.81 * (t - 0.5) ** 2 + 0.5 * 9.81 * 0.25  # a ballistic arc, feet high in the air
     qvel = np.zeros((1, samples, 35))
@@ -101,15 +105,8 @@ def test_the_ballistic_check_uses_each_episodes_own_masses(library):
     """Randomized physics changes link masses, and with them the COM: a rollout that holds each episode's masses
     is judged on them. A pose falling freely is ballistic for its own masses; read with others its COM moves with
     the joints, and no longer falls with g."""
-    env = _env(library)
-    try:
-        model, feet = env.task.model, env.task.foot_bodies
-        qpos0 = env.backend.raw().qpos.numpy()[0].copy()
-    finally:
-        env.close()
     samples, dt = 101, 0.005
-    t = np.arange(samples) * dt
-    qpos = np.tile(qpos0, (1, samples, 1))
+    model, feet, qpos, t = _standing_still(library, samples)
     qpos[0, :, 2] += 1.0 - 0.5 * 9.81 * t**2
     qpos[0, :, 7:] += 0.5 * np.sin(8 * t)[:, None]  # the joints swing: the COM moves unless the masses balance it
     heavier = model.body_mass.copy()
