@@ -148,6 +148,10 @@ def evaluate_episodes(
     if library:
         cfg.env.library = library
     check_speeds(check_library(cfg.env.library), speeds)
+    step_s = cfg.env.sim.policy_dt
+    steps = seconds / step_s  # an episode is a whole number of policy steps, judged as lasting that long
+    if steps < 1 or abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        raise ValueError(f"--seconds {seconds:g}: expected a whole number of policy steps of {step_s:g} s")
     env = G1RunEnv(eval_env_config(cfg, speeds, episodes, seconds, randomize, push))
     try:
         # each episode's masses as it starts (an env that ends is reset, and randomized anew, after its episode)

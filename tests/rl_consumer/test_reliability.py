@@ -170,6 +170,8 @@ def test_train_arguments_are_checked_before_anything_is_built(argv, message, no_
         (["--eval", "--episodes-per-speed", "0"], "argument --episodes-per-speed: expected at least 1, got 0"),
         (["--eval", "--record", "rollout.txt"], "--record rollout.txt: a rollout is written as .npz"),
         (["--eval", "--record", "/dev/null/r.npz"], "/dev/null is not a directory"),
+        (["--eval", "--seconds", "1.01"], "--seconds 1.01: expected a whole number of policy steps of 0.02 s"),
+        (["--eval", "--seconds", "0.005"], "--seconds 0.005: expected a whole number of policy steps"),
     ],
 )
 def test_play_arguments_are_checked_before_anything_is_built(tmp_path, library, argv, message, no_env, capsys):
