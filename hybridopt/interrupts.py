@@ -54,6 +54,29 @@ def signals_as_exceptions() -> Iterator[None]:
             signal.signal(sig, handler)
 
 
+@contextmanager
+def sigint_held() -> Iterator[None]:
+    """A Ctrl-C inside the block is held until the block has ended (or failed, which is then taken for the
+    Ctrl-C's doing), then raised: for work that must not be cut in the middle, such as starting a local cluster (cut
+    there, it left a half-built cluster that nothing could close). Off the main thread (no signals arrive there), or
+    with SIGINT ignored or not Python's, nothing changes."""
+    if threading.current_thread() is not threading.main_thread() or not callable(signal.getsignal(signal.SIGINT)):
+        yield  # off the main thread, or SIGINT ignored (a background job) or not ours to replace
+        return
+    held: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    except Exception:
+        if held:  # a terminal's Ctrl-C reaches the starting workers too, and the start fails of it
+            raise KeyboardInterrupt from None
+        raise
+    finally:
+        signal.signal(signal.SIGINT, handler)
+    if held:
+        raise KeyboardInterrupt
+
+
 def call_interruptibly(function: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     """``function(*args, **kwargs)`` (a CasADi call that swallows exceptions raised by signal handlers, such as an
     IPOPT solve), then, if SIGINT or SIGTERM arrived meanwhile, that signal's own Python handler: the interrupt

@@ -44,6 +44,19 @@ def file_sha256(path: Path) -> str:
         return hashlib.file_digest(f, "sha256").hexdigest()
 
 
+def _lstat(path: Path) -> os.stat_result | None:
+    try:
+        return path.lstat()
+    except FileNotFoundError:  # gone meanwhile
+        return None
+
+
+def _served(st: os.stat_result | None) -> bool:
+    """Whether a file of the served directory is served: a regular file, not a folder or a link (which may lead
+    out of the directory)."""
+    return st is not None and stat.S_ISREG(st.st_mode)
+
+
 @dataclass(frozen=True)
 class Entry:
     """One served library: its name (the file's stem), path, content hash and the library read from it."""
@@ -74,9 +87,7 @@ class Catalog:
     # ------------------------------------------------------------------------------------------------ files
     def names(self) -> list[str]:
         """The library names in the directory (hidden files and temporaries left out)."""
-        return sorted(
-            p.stem for p in self.root.glob("*.h5") if NAME.fullmatch(p.stem) and p.is_file() and not p.is_symlink()
-        )
+        return sorted(p.stem for p in self.root.glob("*.h5") if NAME.fullmatch(p.stem) and _served(_lstat(p)))
 
     def path_of(self, name: str) -> Path:
         return self.root / f"{check_name(name)}.h5"
@@ -98,11 +109,8 @@ class Catalog:
         :meth:`names` leaves out is not served either: a folder, a link), GaitLibraryError naming the library, not
         the server's path, if its file is damaged."""
         path = self.path_of(name)
-        try:
-            st = path.lstat()
-        except FileNotFoundError:
-            st = None
-        if st is None or not stat.S_ISREG(st.st_mode):
+        st = _lstat(path)
+        if not _served(st):
             raise UnknownLibraryError(f"no library {name!r}; libraries: {', '.join(self.names()) or 'none'}")
         stamp = (st.st_ino, st.st_size, st.st_mtime_ns)
         with self._lock:

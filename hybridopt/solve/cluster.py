@@ -34,7 +34,7 @@ import dask
 from distributed import Client, LocalCluster, WorkerPlugin
 
 from hybridopt.errors import HybridoptError
-from hybridopt.interrupts import die_with_parent
+from hybridopt.interrupts import die_with_parent, sigint_held
 from hybridopt.problem import ProblemConfig, check_against_robot
 
 if TYPE_CHECKING:
@@ -133,7 +133,7 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(DASK_LOG_LEVEL)
 
 
-class SchedulerGoneFilter(logging.Filter):
+class LocalWorkerLogFilter(logging.Filter):
     """Drops a local worker's reports of a scheduler it can no longer reach and of a task that raised
     (:data:`WORKER_MESSAGES_DROPPED`): printed with their tracebacks they read as a crash of a solve that was stopped
     as asked, or say twice, at length, what the solve's own error says in a line."""
@@ -144,11 +144,11 @@ class SchedulerGoneFilter(logging.Filter):
 
 def quiet_local_worker() -> None:
     """What a local cluster's worker logs: Dask's errors, less those the solve reports or that are not errors
-    there (:class:`SchedulerGoneFilter`)."""
+    there (:class:`LocalWorkerLogFilter`)."""
     _quiet_dask()
     worker_log = logging.getLogger("distributed.worker")
-    if not any(isinstance(f, SchedulerGoneFilter) for f in worker_log.filters):
-        worker_log.addFilter(SchedulerGoneFilter())
+    if not any(isinstance(f, LocalWorkerLogFilter) for f in worker_log.filters):
+        worker_log.addFilter(LocalWorkerLogFilter())
 
 
 class SolveWorkerPlugin(WorkerPlugin):
@@ -190,7 +190,7 @@ def engine(scheduler: str | None = None, n_workers: int | None = None) -> Iterat
             "distributed.scheduler.work-stealing": WORK_STEALING,
             "distributed.nanny.pre-spawn-environ": spawn_env,
         }
-        with dask.config.set(settings), _sigint_held():
+        with dask.config.set(settings), sigint_held():
             cluster = _local_cluster(n_workers)
         client = Client(cluster)
         client.register_plugin(SolveWorkerPlugin(os.getpid()))
@@ -239,28 +239,6 @@ def _wait_for_a_worker(client: Client, scheduler: str) -> None:
             f"--scheduler {scheduler}: the cluster has no worker after {WORKER_WAIT_S:g} s; start one with "
             f"`dask worker {scheduler} --nthreads 1`"
         ) from None
-
-
-@contextlib.contextmanager
-def _sigint_held() -> Iterator[None]:
-    """A Ctrl-C while a local cluster starts is held until it has started (or failed to), then raised: mid-start it
-    left a half-built cluster that nothing could close (Dask's exit hook then failed on it, with a traceback). Off
-    the main thread (no signals arrive there) nothing changes."""
-    if threading.current_thread() is not threading.main_thread() or not callable(signal.getsignal(signal.SIGINT)):
-        yield  # off the main thread, or SIGINT ignored (a background job) or not ours to replace
-        return
-    held: list[int] = []
-    handler = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
-    try:
-        yield
-    except Exception:
-        if held:  # a terminal's Ctrl-C reaches the starting workers too, and the start fails of it
-            raise KeyboardInterrupt from None
-        raise
-    finally:
-        signal.signal(signal.SIGINT, handler)
-    if held:
-        raise KeyboardInterrupt
 
 
 def _local_cluster(n_workers: int | None) -> LocalCluster:

@@ -18,6 +18,7 @@ import pytest
 import hybridopt.solve.cluster as cluster_module
 from hybridopt.cli import main
 from hybridopt.gaitlib import GaitLibrary
+from hybridopt.interrupts import sigint_held
 from hybridopt.problem import ColdStart, Continuation, ProblemConfig
 from hybridopt.solve.cluster import engine
 from hybridopt.solve.graph import SolveTask, chains, continuation_graph, solve_library, solve_on_cluster
@@ -243,7 +244,7 @@ def test_a_ctrl_c_while_a_cluster_starts_is_raised_once_it_has_started():
     import signal
 
     reached_the_end = False
-    with pytest.raises(KeyboardInterrupt), cluster_module._sigint_held():
+    with pytest.raises(KeyboardInterrupt), sigint_held():
         os.kill(os.getpid(), signal.SIGINT)
         time.sleep(0.05)  # a signal is handled between bytecodes: it would have been raised here
         reached_the_end = True
